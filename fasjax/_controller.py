@@ -1,0 +1,253 @@
+"""The FAS trajectory-tracking controller of Section 4, one function per equation.
+
+Notation (``paper-notes.md``): ``Delta = actual - reference``; the controller uses the nominal
+model (d = 0) to compute the higher derivatives it needs, so no observer is involved.
+``K_z = A^z + (rho2^2/4 eps) P_Lz^T`` and ``K_x = A^x + (rho1^2/4 eps) P_Lx^T`` are the
+effective feedback rows (the compensator's part dropped when it is off, see ``_gains``).
+
+Reference array layout: ``ref`` has shape (2, 5); ``ref[0, k]`` is the k-th derivative of x*,
+``ref[1, k]`` that of z* (m/s^k).
+"""
+
+from __future__ import annotations
+
+from typing import Any, NamedTuple, Protocol, runtime_checkable
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax import Array
+
+from ._pytree import pytree_dataclass, static
+from ._reference import reference_derivatives
+
+EQ19_VARIANTS: tuple[str, ...] = ("corrected", "printed")
+
+
+class ControlOutput(NamedTuple):
+    """What a controller returns at one instant.
+
+    Attributes:
+        u: commanded inputs (u1 in m/s^2, u2 in rad/s^2), before any saturation.
+        dstate: time derivative of the controller's own state (same pytree as its state).
+        valid: False where the law is singular (the rollout then marks the trajectory failed).
+    """
+
+    u: Array
+    dstate: Any
+    valid: Array
+
+
+@runtime_checkable
+class Controller(Protocol):
+    """The interface every controller offers to the rollout, sweeps and tuner.
+
+    A controller is a pytree. ``init`` gives its internal state (``()`` if it has none) and
+    ``step`` its output and the state's time derivative; the rollout integrates that state
+    with the plant (continuous time) or by Euler steps of the control period (sampled).
+    """
+
+    def init(self, y0: Array, t0: Array) -> Any: ...
+
+    def step(self, cstate: Any, y: Array, t: Array, ref: Array) -> ControlOutput: ...
+
+
+# --------------------------------------------------------------------------------------
+# Subsystem I (z): eqs. (6), (7), (17)
+# --------------------------------------------------------------------------------------
+
+def r1_eq7(gravity: Array, z_ref: Array, ez: Array, Kz: Array) -> Array:
+    """R1 = g + z*'' - K_z (Delta z, Delta z'), eq. (7), in m/s^2 (the vertical thrust demand)."""
+    return gravity + z_ref[2] - (Kz[0] * ez[0] + Kz[1] * ez[1])
+
+
+def u1_eq6(R1: Array, cos_theta: Array) -> Array:
+    """u1 = R1 / cos(theta), eq. (6): normalised total thrust in m/s^2."""
+    return R1 / cos_theta
+
+
+def r1_derivatives_eq17(gravity: Array, z_ref: Array, ez_dot: Array, R1: Array,
+                        Kz: Array) -> tuple[Array, Array]:
+    """(R1', R1''), eq. (17), from the nominal model: ``Delta z'' = R1 - g - z*''``,
+    ``R1' = z*''' - K_z (Delta z', Delta z'')``, ``Delta z''' = R1' - z*'''``,
+    ``R1'' = z*'''' - K_z (Delta z'', Delta z''')`` (m/s^3, m/s^4)."""
+    ez_ddot = R1 - gravity - z_ref[2]
+    R1_dot = z_ref[3] - (Kz[0] * ez_dot + Kz[1] * ez_ddot)
+    ez_dddot = R1_dot - z_ref[3]
+    R1_ddot = z_ref[4] - (Kz[0] * ez_ddot + Kz[1] * ez_dddot)
+    return R1_dot, R1_ddot
+
+
+# --------------------------------------------------------------------------------------
+# Subsystem II (x): eqs. (10)-(19)
+# --------------------------------------------------------------------------------------
+
+def u1_dot_eq14(R1: Array, R1_dot: Array, sin_t: Array, cos_t: Array,
+                theta_dot: Array) -> Array:
+    """u1' = (R1' cos(theta) + R1 theta' sin(theta)) / cos^2(theta), eq. (14), m/s^3."""
+    return (R1_dot * cos_t + R1 * theta_dot * sin_t) / (cos_t * cos_t)
+
+
+def x_ddot_eq10(u1: Array, sin_t: Array) -> Array:
+    """Nominal x'' = u1 sin(theta), eq. (10) with d1 = 0 (m/s^2)."""
+    return u1 * sin_t
+
+
+def x_dddot_eq11(u1: Array, u1_dot: Array, sin_t: Array, cos_t: Array,
+                 theta_dot: Array) -> Array:
+    """Nominal x''' = u1' sin(theta) + u1 theta' cos(theta), eq. (11) with d1' = 0 (m/s^3)."""
+    return u1_dot * sin_t + u1 * theta_dot * cos_t
+
+
+def r2_eq13(u1: Array, u1_dot: Array, sin_t: Array, cos_t: Array, theta_dot: Array) -> Array:
+    """R2 = 2 u1' theta' cos(theta) - theta'^2 u1 sin(theta), eq. (13), m/s^4."""
+    return 2.0 * u1_dot * theta_dot * cos_t - theta_dot * theta_dot * u1 * sin_t
+
+
+def u1_ddot_drift_eq15(R1: Array, R1_dot: Array, R1_ddot: Array, sin_t: Array, cos_t: Array,
+                       theta_dot: Array) -> tuple[Array, Array]:
+    """The two theta''-free parts (W1, W2) of u1'' in eq. (15)/(16), m/s^4:
+
+    ``W1 = (R1'' cos + R1 theta'^2 cos)/cos^2``,
+    ``W2 = 2 theta' sin (R1' cos + R1 theta' sin)/cos^3``,
+    so that ``u1'' = W1 + W2 + R1 sin(theta) theta'' / cos^2(theta)``.
+    """
+    c2 = cos_t * cos_t
+    W1 = (R1_ddot * cos_t + R1 * theta_dot * theta_dot * cos_t) / c2
+    W2 = 2.0 * theta_dot * sin_t * (R1_dot * cos_t + R1 * theta_dot * sin_t) / (c2 * cos_t)
+    return W1, W2
+
+
+def u1_ddot_eq16(W1: Array, W2: Array, R1: Array, sin_t: Array, cos_t: Array,
+                 theta_ddot: Array) -> Array:
+    """u1'' = W1 + W2 + R1 sin(theta) theta''/cos^2(theta), eq. (16) with theta'' = u2 + d3."""
+    return W1 + W2 + R1 * sin_t * theta_ddot / (cos_t * cos_t)
+
+
+def u2_eq18_corrected(v: Array, R2: Array, W1: Array, W2: Array, R1: Array, sin_t: Array,
+                      cos_t: Array) -> Array:
+    """u2 from eq. (18) with eq. (19) corrected (rad/s^2).
+
+    ``x'''' = sin(theta) u1'' + R2 + u2 u1 cos(theta)`` (eq. 12) with eq. (16) gives
+    ``x'''' = sin(theta)(W1 + W2) + R2 + u2 R1/cos^2(theta)``; setting it to the designed
+    ``v = x*'''' - K_x Delta x^(0~3)`` yields ``u2 = (v - R2 - sin(theta)(W1+W2)) cos^2/R1``.
+    The denominator ``-R1 tan^2 - u1 cos`` of eq. (18) equals ``-R1/cos^2``.
+    """
+    return (v - R2 - sin_t * (W1 + W2)) * (cos_t * cos_t) / R1
+
+
+def u2_eq18_19_printed(v: Array, R2: Array, W1: Array, W2: Array, R1: Array, u1: Array,
+                       sin_t: Array, cos_t: Array) -> Array:
+    """u2 = R3 / (-R1 tan^2(theta) - u1 cos(theta)), eqs. (18)-(19) exactly as printed.
+
+    The printed R3 = R2 - v + W1 sin(theta) + W2 multiplies only W1 by sin(theta); the
+    derivation needs sin(theta)(W1 + W2) (``paper-notes.md`` item 2).
+    """
+    tan_t = sin_t / cos_t
+    R3 = R2 - v + W1 * sin_t + W2
+    return R3 / (-R1 * tan_t * tan_t - u1 * cos_t)
+
+
+class FASTerms(NamedTuple):
+    """Intermediate signals of the FAS law at one instant (SI units)."""
+
+    R1: Array
+    R1_dot: Array
+    R1_ddot: Array
+    u1: Array
+    u1_dot: Array
+    v: Array
+    u2: Array
+    valid: Array
+
+
+def fas_law(y: Array, ref: Array, Kx: Array, Kz: Array, gravity: Array, *,
+            eq19: str = "corrected", cos_min: float = 0.0, r1_min: float = 0.0) -> FASTerms:
+    """Evaluate the FAS control law (eqs. 6, 7, 13-18) at state ``y`` and reference ``ref``.
+
+    Where the law is singular (cos(theta) <= cos_min or |R1| <= r1_min) ``valid`` is False and
+    the divisions use a harmless denominator, so values and gradients stay finite
+    (the double-``where`` pattern).
+    """
+    x, z, theta, x_dot, z_dot, theta_dot = (y[i] for i in range(6))
+    x_ref, z_ref = ref[0], ref[1]
+    sin_t, cos_t = jnp.sin(theta), jnp.cos(theta)
+    ez = (z - z_ref[0], z_dot - z_ref[1])
+    R1 = r1_eq7(gravity, z_ref, ez, Kz)
+    ok_cos = cos_t > cos_min
+    ok_r1 = jnp.abs(R1) > r1_min
+    cos_s = jnp.where(ok_cos, cos_t, 1.0)
+    R1_s = jnp.where(ok_r1, R1, 1.0)
+    u1 = u1_eq6(R1, cos_s)
+    R1_dot, R1_ddot = r1_derivatives_eq17(gravity, z_ref, ez[1], R1, Kz)
+    u1_dot = u1_dot_eq14(R1, R1_dot, sin_t, cos_s, theta_dot)
+    ex = (x - x_ref[0], x_dot - x_ref[1], x_ddot_eq10(u1, sin_t) - x_ref[2],
+          x_dddot_eq11(u1, u1_dot, sin_t, cos_s, theta_dot) - x_ref[3])
+    v = x_ref[4] - (Kx[0] * ex[0] + Kx[1] * ex[1] + Kx[2] * ex[2] + Kx[3] * ex[3])
+    R2 = r2_eq13(u1, u1_dot, sin_t, cos_s, theta_dot)
+    W1, W2 = u1_ddot_drift_eq15(R1, R1_dot, R1_ddot, sin_t, cos_s, theta_dot)
+    if eq19 == "corrected":
+        u2 = u2_eq18_corrected(v, R2, W1, W2, R1_s, sin_t, cos_s)
+    elif eq19 == "printed":
+        u1_s = u1_eq6(R1_s, cos_s)
+        u2 = u2_eq18_19_printed(v, R2, W1, W2, R1_s, u1_s, sin_t, cos_s)
+    else:
+        raise ValueError(f"eq19 must be one of {EQ19_VARIANTS}, got {eq19!r}")
+    return FASTerms(R1, R1_dot, R1_ddot, u1, u1_dot, v, u2, ok_cos & ok_r1)
+
+
+@pytree_dataclass
+class FASController:
+    """The robust FAS controller as a pytree (gains are leaves, so it is differentiable).
+
+    Attributes:
+        Kx: effective x-channel feedback row (4,), see :func:`fasjax.design_gains`.
+        Kz: effective z-channel feedback row (2,).
+        gravity: the controller's nominal g in m/s^2.
+        reference: the reference it tracks (used only by the stand-alone ``__call__``).
+        eq19: "corrected" (default) or "printed".
+        cos_min, r1_min: singularity thresholds on cos(theta) and |R1| (m/s^2).
+    """
+
+    Kx: Array
+    Kz: Array
+    gravity: Array
+    reference: Any
+    eq19: str = static("corrected")
+    cos_min: float = static(0.0)
+    r1_min: float = static(0.0)
+
+    def init(self, y0: Array, t0: Array) -> tuple:
+        """The FAS law is static: it has no internal state."""
+        return ()
+
+    def step(self, cstate: tuple, y: Array, t: Array, ref: Array) -> ControlOutput:
+        """Inputs (u1, u2) for measured state ``y`` at time ``t`` (s) and reference ``ref``."""
+        terms = fas_law(y, ref, self.Kx, self.Kz, self.gravity, eq19=self.eq19,
+                        cos_min=self.cos_min, r1_min=self.r1_min)
+        return ControlOutput(jnp.stack([terms.u1, terms.u2]), (), terms.valid)
+
+    def terms(self, y: Array, t: Array) -> FASTerms:
+        """All intermediate signals (R1, R1', R1'', u1, u1', v, u2) at state ``y``, time ``t``."""
+        ref = reference_derivatives(self.reference, t).astype(jnp.result_type(y))
+        return fas_law(jnp.asarray(y), ref, self.Kx, self.Kz, self.gravity, eq19=self.eq19,
+                       cos_min=self.cos_min, r1_min=self.r1_min)
+
+    def __call__(self, state: Any, t: Any) -> Any:
+        """Stand-alone control law ``(state[6], t) -> [u1, u2]``.
+
+        Works under ``jit``/``vmap``/``grad``; given NumPy input it returns a NumPy array.
+        """
+        if isinstance(state, np.ndarray | float | int | list | tuple) and not isinstance(
+                t, jax.core.Tracer):
+            out = _call_jit(self, jnp.asarray(state), jnp.asarray(t))
+            return np.asarray(out)
+        return _call(self, jnp.asarray(state), jnp.asarray(t))
+
+
+def _call(ctrl: FASController, state: Array, t: Array) -> Array:
+    ref = reference_derivatives(ctrl.reference, t.astype(state.dtype)).astype(state.dtype)
+    return ctrl.step((), state, t, ref).u
+
+
+_call_jit = jax.jit(_call)

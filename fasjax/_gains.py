@@ -1,0 +1,268 @@
+"""Gain design: Lemma 2 (eqs. 23-25), Condition 1, the Lyapunov matrix P (eq. 28),
+P_L (eq. 30) and the robust compensator gain (rho^2 / 4 eps) P_L^T (eqs. 7, 9, 19, 21).
+
+Every function here is written in ``jax.numpy`` so that gradients flow from the closed-loop
+eigenvalues, mu and eps to the feedback gains; the ``check_*`` functions run on concrete
+values before anything is compiled and raise ``ValueError`` with a sentence saying what to do.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import jax.numpy as jnp
+import numpy as np
+from jax import Array
+from jax.typing import ArrayLike
+
+from ._pytree import pytree_dataclass, static
+
+P_METHODS: tuple[str, ...] = ("lyapunov", "eigvec")
+GAIN_METHODS: tuple[str, ...] = ("lemma2", "polynomial")
+
+
+def companion(gains: ArrayLike) -> Array:
+    """The matrix Phi(A_{0~n-1}) of Section 2.1 for a single-input chain (r = 1).
+
+    ``gains = [A_0, ..., A_{n-1}]``; Phi has ones on the superdiagonal and ``-gains`` as its
+    last row, so that ``e' = Phi e`` is ``e^(n) + A_{n-1} e^(n-1) + ... + A_0 e = 0``.
+    """
+    a = jnp.asarray(gains)
+    n = a.shape[-1]
+    upper = jnp.eye(n, k=1, dtype=a.dtype)[:-1]
+    return jnp.concatenate([upper, -a[None, :]], axis=0)
+
+
+def pole_matrix(poles: ArrayLike) -> Array:
+    """The eigenvalue matrix F = diag(poles) of Lemma 2 (complex if any pole is complex)."""
+    return jnp.diag(jnp.asarray(poles))
+
+
+def _common(Z: ArrayLike, F: ArrayLike) -> tuple[Array, Array]:
+    Z = jnp.atleast_2d(jnp.asarray(Z))
+    F = jnp.asarray(F)
+    dtype = np.promote_types(Z.dtype, F.dtype)
+    return Z.astype(dtype), F.astype(dtype)
+
+
+def lemma2_V(Z: ArrayLike, F: ArrayLike) -> Array:
+    """V(Z, F) = [Z; Z F; ...; Z F^{n-1}] of eq. (24) (r = 1: Z is a row of length n)."""
+    Z, F = _common(Z, F)
+    rows = [Z]
+    for _ in range(F.shape[0] - 1):
+        rows.append(rows[-1] @ F)
+    return jnp.concatenate(rows, axis=0)
+
+
+def lemma2_gains(Z: ArrayLike, F: ArrayLike) -> Array:
+    """A_{0~n-1} = -Z F^n V^{-1}(Z, F), eq. (23); requires det V != 0 (eq. 25).
+
+    For a single-input chain the result does not depend on Z and equals the coefficients of
+    the characteristic polynomial of F (lowest order first, leading 1 dropped).
+    """
+    Z, F = _common(Z, F)
+    V = lemma2_V(Z, F)
+    ZFn = Z @ jnp.linalg.matrix_power(F, F.shape[0])
+    # row vector times V^{-1}: solve V^T a^T = -(Z F^n)^T
+    a = -jnp.linalg.solve(V.T, ZFn.T)[:, 0]
+    return jnp.real(a) if jnp.iscomplexobj(a) else a
+
+
+def characteristic_coefficients(poles: ArrayLike) -> Array:
+    """Coefficients [c_0, ..., c_{n-1}] of prod_i (s - p_i) = s^n + c_{n-1} s^{n-1} + ... + c_0.
+
+    The independent route to the same gains as Lemma 2 for r = 1 (and the only one when a
+    pole is repeated, since then V of eq. 24 is singular for a diagonal F).
+    """
+    p = jnp.asarray(poles)
+    coeffs = jnp.ones((1,), dtype=p.dtype)  # highest order first
+    for k in range(p.shape[0]):
+        coeffs = jnp.concatenate([coeffs, jnp.zeros((1,), p.dtype)]) - p[k] * jnp.concatenate(
+            [jnp.zeros((1,), p.dtype), coeffs])
+    c = coeffs[::-1][:-1]
+    return jnp.real(c) if jnp.iscomplexobj(c) else c
+
+
+def condition1_margin(poles: ArrayLike, mu: ArrayLike) -> Array:
+    """``max_i Re(lambda_i) + mu/2``: Condition 1 (Re lambda_i < -mu/2) holds iff it is < 0."""
+    return jnp.max(jnp.real(jnp.asarray(poles))) + 0.5 * mu
+
+
+def lyapunov_P(Phi: ArrayLike, mu: ArrayLike, Q: ArrayLike) -> Array:
+    """P > 0 solving ``(Phi + mu/2 I)^T P + P (Phi + mu/2 I) = -Q``, hence eq. (28):
+    ``Phi^T P + P Phi = -mu P - Q <= -mu P``.
+
+    Solved as a Kronecker-product linear system inside JAX, so it is differentiable in
+    Phi (the gains) and mu. Needs Condition 1 (Phi + mu/2 I Hurwitz).
+    """
+    Phi = jnp.asarray(Phi)
+    n = Phi.shape[0]
+    eye = jnp.eye(n, dtype=Phi.dtype)
+    M = Phi + 0.5 * mu * eye
+    # vec(M^T P + P M) = (I kron M^T + M^T kron I) vec(P)   (row-major vec)
+    lhs = jnp.kron(M.T, eye) + jnp.kron(eye, M.T)
+    p = jnp.linalg.solve(lhs, -jnp.reshape(jnp.asarray(Q, Phi.dtype), (n * n,)))
+    P = jnp.reshape(p, (n, n))
+    return 0.5 * (P + P.T)
+
+
+def eigvec_P(V: ArrayLike) -> Array:
+    """P = V^{-H} V^{-1} from Lemma 2's V (Phi = V F V^{-1}); it satisfies eq. (28) for any
+    mu <= 2 min_i |Re lambda_i|, since Phi^T P + P Phi = V^{-H} 2 Re(F) V^{-1}."""
+    W = jnp.linalg.inv(jnp.asarray(V))
+    P = jnp.conj(W.T) @ W
+    P = jnp.real(P) if jnp.iscomplexobj(P) else P
+    return 0.5 * (P + P.T)
+
+
+def p_last_column(P: ArrayLike) -> Array:
+    """P_L = P [0; I_r] = P_n, eq. (30): the last block column of P (r = 1: a vector)."""
+    return jnp.asarray(P)[:, -1]
+
+
+def compensator_gain(P: ArrayLike, rho: ArrayLike, epsilon: ArrayLike) -> Array:
+    """The robust compensator's feedback row ``(rho^2 / (4 eps)) P_L^T`` of eqs. (7), (19).
+
+    The compensator adds ``-(rho^2/4 eps) P_L^T e`` to the designed highest derivative, so the
+    effective feedback row is ``K = A + (rho^2/4 eps) P_L^T`` (``rho`` in the channel's
+    disturbance units, ``eps`` > 0 the size of the ultimate bound).
+    """
+    return (rho * rho / (4.0 * epsilon)) * p_last_column(P)
+
+
+@pytree_dataclass
+class ChannelGains:
+    """Designed gains of one subsystem (x: n = 4, z: n = 2).
+
+    Attributes:
+        poles: closed-loop eigenvalues of F (1/s), shape (n,).
+        A: Lemma 2 feedback row A_{0~n-1}, shape (n,) (units 1/s^(n-k)).
+        P: Lyapunov matrix P(A), shape (n, n).
+        K: effective feedback row A + (rho^2/4eps) P_L^T when robust, else A.
+        rho: bound on the channel's lumped disturbance.
+    """
+
+    poles: Array
+    A: Array
+    P: Array
+    K: Array
+    rho: Array
+
+
+@pytree_dataclass
+class FASGains:
+    """The complete design: both channels plus the certificate parameters mu and eps.
+
+    ``robust`` and ``p_method`` are static metadata.
+    """
+
+    x: ChannelGains
+    z: ChannelGains
+    mu: Array
+    epsilon: Array
+    robust: bool = static(True)
+    p_method: str = static("lyapunov")
+
+    @property
+    def bound(self) -> Array:
+        """Theorem 1's corrected ultimate bound on V = e^T P e / 2: eps/mu (e^T P e <= 2 eps/mu)."""
+        return self.epsilon / self.mu
+
+
+def design_channel(poles: ArrayLike, Z: ArrayLike, mu: ArrayLike, epsilon: ArrayLike,
+                   rho: ArrayLike, *, robust: bool = True, p_method: str = "lyapunov",
+                   q: ArrayLike = 1.0, gain_method: str = "lemma2") -> ChannelGains:
+    """Design one channel: Lemma 2 gains, P by ``p_method``, and the compensated row K."""
+    poles = jnp.asarray(poles)
+    F = pole_matrix(poles)
+    if gain_method == "lemma2":
+        A = lemma2_gains(Z, F)
+    elif gain_method == "polynomial":
+        A = characteristic_coefficients(poles)
+    else:
+        raise ValueError(f"gain_method must be one of {GAIN_METHODS}, got {gain_method!r}")
+    n = A.shape[0]
+    if p_method == "lyapunov":
+        P = lyapunov_P(companion(A), mu, q * jnp.eye(n, dtype=A.dtype))
+    elif p_method == "eigvec":
+        P = eigvec_P(lemma2_V(Z, F)).astype(A.dtype)
+    else:
+        raise ValueError(f"p_method must be one of {P_METHODS}, got {p_method!r}")
+    K = A + compensator_gain(P, rho, epsilon) if robust else A
+    return ChannelGains(poles=poles, A=A, P=P, K=K, rho=jnp.asarray(rho, A.dtype))
+
+
+def design_gains(x_poles: ArrayLike, z_poles: ArrayLike, *, mu: ArrayLike, epsilon: ArrayLike,
+                 rho: Sequence[float] | ArrayLike, robust: bool = True,
+                 p_method: str = "lyapunov", q: ArrayLike = 1.0,
+                 x_Z: ArrayLike | None = None, z_Z: ArrayLike | None = None,
+                 gain_method: str = "lemma2") -> FASGains:
+    """Design both subsystems (traceable: call it inside ``jit``/``grad`` for tuning).
+
+    Args:
+        x_poles: the 4 eigenvalues of F1 (x-subsystem II), 1/s.
+        z_poles: the 2 eigenvalues of F2 (z-subsystem I), 1/s.
+        mu: decay rate of the Lyapunov certificate (1/s), Condition 1: Re lambda < -mu/2.
+        epsilon: compensator parameter eps > 0 (the ultimate-bound size).
+        rho: (rho1, rho2), bounds of the x- and z-channel lumped disturbances.
+        robust: include the compensator term (rho^2/4eps) P_L^T.
+        p_method: "lyapunov" (Q = q I) or "eigvec" (P = V^-T V^-1).
+        x_Z, z_Z: Lemma 2's free row Z (default all ones).
+        gain_method: "lemma2" (eq. 23) or "polynomial" (characteristic coefficients).
+    """
+    x_poles = jnp.asarray(x_poles)
+    z_poles = jnp.asarray(z_poles)
+    rho = jnp.asarray(rho)
+    x_Z = jnp.ones(x_poles.shape, x_poles.dtype) if x_Z is None else x_Z
+    z_Z = jnp.ones(z_poles.shape, z_poles.dtype) if z_Z is None else z_Z
+    common = dict(robust=robust, p_method=p_method, q=q, gain_method=gain_method)
+    gx = design_channel(x_poles, x_Z, mu, epsilon, rho[0], **common)
+    gz = design_channel(z_poles, z_Z, mu, epsilon, rho[1], **common)
+    dtype = gx.A.dtype
+    return FASGains(x=gx, z=gz, mu=jnp.asarray(mu, dtype), epsilon=jnp.asarray(epsilon, dtype),
+                    robust=robust, p_method=p_method)
+
+
+# ---------------------------------------------------------------------------------------
+# checks on concrete values (run before anything is traced)
+# ---------------------------------------------------------------------------------------
+
+def check_condition1(name: str, poles: Sequence[complex], mu: float) -> None:
+    """Raise ValueError unless every pole satisfies Condition 1: Re(lambda) < -mu/2."""
+    worst = max(np.real(np.asarray(poles, dtype=complex)))
+    if not worst < -mu / 2:
+        raise ValueError(
+            f"{name} = {tuple(poles)} violates Condition 1 for mu = {mu}: every pole needs "
+            f"Re(lambda) < -mu/2 = {-mu / 2:g}, but the largest real part is {worst:g}. "
+            f"Move the poles left or choose mu < {-2 * worst:g}.")
+
+
+def check_poles(name: str, poles: Sequence[complex], n: int, *, need_distinct: bool) -> None:
+    """Raise ValueError for a wrong count, non-finite values, unpaired complex poles, or (when
+    V of eq. 24 must be inverted) repeated poles."""
+    p = np.asarray(poles, dtype=complex)
+    if p.shape != (n,):
+        raise ValueError(f"{name} must hold exactly {n} poles, got {len(p)}: {tuple(poles)}")
+    if not np.all(np.isfinite(p)):
+        raise ValueError(f"{name} must be finite, got {tuple(poles)}")
+    if np.any(np.abs(p.imag) > 0):
+        for value in p[np.abs(p.imag) > 0]:
+            if not np.any(np.isclose(p, np.conj(value), rtol=1e-12, atol=1e-12)):
+                raise ValueError(f"{name}: complex pole {value} needs its conjugate in the "
+                                 "list, so that the gains are real")
+    if need_distinct:
+        for i in range(n):
+            for j in range(i + 1, n):
+                if abs(p[i] - p[j]) <= 1e-9 * max(1.0, abs(p[i])):
+                    raise ValueError(
+                        f"{name} = {tuple(poles)} repeats the pole {p[i]}: Lemma 2 with a "
+                        "diagonal F needs distinct eigenvalues (det V != 0, eq. 25). Separate "
+                        "the poles, or use gain_method='polynomial' with p_method='lyapunov'.")
+
+
+def check_lemma2_V(name: str, Z: ArrayLike, poles: ArrayLike) -> None:
+    """Raise ValueError if det V(Z, F) = 0 (eq. 25) to working precision."""
+    V = np.asarray(lemma2_V(np.asarray(Z, dtype=complex), np.diag(np.asarray(poles, complex))))
+    if not np.isfinite(np.linalg.cond(V)) or np.linalg.cond(V) > 1e12:
+        raise ValueError(f"{name}: V(Z, F) of eq. (24) is singular for Z = {tuple(np.real(Z))} "
+                         "(eq. 25 needs det V != 0); choose Z with no zero entry")

@@ -1,0 +1,84 @@
+"""The planar (3-DOF) quadrotor: equations (1) and (2) of the paper.
+
+State ``s = (x, z, theta, xdot, zdot, thetadot)`` in m, m, rad, m/s, m/s, rad/s.
+Inputs ``u1 = (f1 + f2)/m`` (normalised thrust, m/s^2) and ``u2 = (f2 - f1)/J``
+(normalised torque, rad/s^2). Disturbances ``d = (d1, d2, d3)`` in m/s^2, m/s^2, rad/s^2.
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+from jax import Array
+from jax.typing import ArrayLike
+
+from ._pytree import pytree_dataclass
+
+STATE_NAMES: tuple[str, ...] = ("x", "z", "theta", "xdot", "zdot", "thetadot")
+INPUT_NAMES: tuple[str, ...] = ("u1", "u2")
+
+
+@pytree_dataclass
+class PlantParams:
+    """Physical parameters of the quadrotor.
+
+    Attributes:
+        mass: vehicle mass m in kg.
+        inertia: pitch moment of inertia J in kg m^2 (the arm length is absorbed, as in eq. 1).
+        gravity: gravitational acceleration g in m/s^2.
+
+    Each field may be a scalar or an array with a leading batch axis (model mismatch sweeps).
+    """
+
+    mass: ArrayLike = 1.0
+    inertia: ArrayLike = 0.01
+    gravity: ArrayLike = 9.8
+
+
+def thrusts_from_inputs(u: Array, mass: ArrayLike, inertia: ArrayLike) -> tuple[Array, Array]:
+    """Rotor thrusts (f1, f2) in N for normalised inputs u = (u1, u2).
+
+    Inverts the definitions below eq. (1): ``f1 = (m u1 - J u2)/2``, ``f2 = (m u1 + J u2)/2``.
+    """
+    thrust = mass * u[..., 0]
+    torque = inertia * u[..., 1]
+    return 0.5 * (thrust - torque), 0.5 * (thrust + torque)
+
+
+def inputs_from_thrusts(f1: ArrayLike, f2: ArrayLike, mass: ArrayLike,
+                        inertia: ArrayLike) -> Array:
+    """Normalised inputs (u1, u2) for rotor thrusts f1, f2 in N (definitions below eq. 1)."""
+    f1 = jnp.asarray(f1)
+    f2 = jnp.asarray(f2)
+    return jnp.stack([(f1 + f2) / mass, (f2 - f1) / inertia], axis=-1)
+
+
+def plant_rhs_thrusts(state: Array, f1: Array, f2: Array, d: Array,
+                      plant: PlantParams) -> Array:
+    """Time derivative of the state under rotor thrusts f1, f2 (N): equation (1).
+
+    ``xddot = (f1+f2)/m sin(theta) + d1``, ``zddot = (f1+f2)/m cos(theta) - g + d2``,
+    ``thetaddot = (f2-f1)/J + d3``. ``plant`` holds the *true* mass, inertia and gravity.
+    """
+    theta = state[2]
+    a_thrust = (f1 + f2) / plant.mass
+    return jnp.stack([
+        state[3],
+        state[4],
+        state[5],
+        a_thrust * jnp.sin(theta) + d[0],
+        a_thrust * jnp.cos(theta) - plant.gravity + d[1],
+        (f2 - f1) / plant.inertia + d[2],
+    ])
+
+
+def plant_rhs(state: Array, u: Array, d: Array, gravity: ArrayLike) -> Array:
+    """Time derivative of the state under normalised inputs u = (u1, u2): equation (2)."""
+    theta = state[2]
+    return jnp.stack([
+        state[3],
+        state[4],
+        state[5],
+        u[0] * jnp.sin(theta) + d[0],
+        u[0] * jnp.cos(theta) - gravity + d[1],
+        u[1] + d[2],
+    ])

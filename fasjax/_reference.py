@@ -1,0 +1,101 @@
+"""Reference trajectories t -> (x*, z*) in metres, with exact derivatives up to the 4th.
+
+A reference is any pytree (or plain callable) mapping a scalar time in s to ``[x*, z*]``.
+The controller needs ``x*`` up to its 4th and ``z*`` up to its 4th derivative; they are
+obtained by automatic differentiation (:func:`reference_derivatives`), never typed by hand.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import jax.numpy as jnp
+from jax import Array
+from jax.typing import ArrayLike
+
+from ._derivatives import time_derivatives
+from ._pytree import pytree_dataclass, static
+
+#: number of derivatives of the reference the FAS controller needs (x^(4) and z^(4))
+REFERENCE_ORDER = 4
+
+
+def reference_derivatives(reference: Callable[[Array], Array], t: ArrayLike,
+                          order: int = REFERENCE_ORDER) -> Array:
+    """Array of shape (2, order+1): row 0 is x* and its derivatives, row 1 is z*.
+
+    Column k holds the k-th time derivative (m/s^k).
+    """
+    return time_derivatives(lambda s: jnp.asarray(reference(s)), jnp.asarray(t), order)
+
+
+@pytree_dataclass
+class PaperReference:
+    """The paper's Section 5 reference ``x* = sin t``, ``z* = cos t`` (m).
+
+    Generalised to ``x* = a_x sin(w t)``, ``z* = a_z cos(w t)`` (amplitudes in m, w in rad/s).
+    """
+
+    amplitude_x: ArrayLike = 1.0
+    amplitude_z: ArrayLike = 1.0
+    frequency: ArrayLike = 1.0
+
+    def __call__(self, t: Array) -> Array:
+        wt = self.frequency * t
+        return jnp.stack([self.amplitude_x * jnp.sin(wt), self.amplitude_z * jnp.cos(wt)])
+
+
+def smoothstep_c4(tau: Array) -> Array:
+    """Degree-9 polynomial going 0 -> 1 on [0, 1] whose first four derivatives vanish at
+    both ends (so a setpoint change built from it is C^4); clamped outside [0, 1]."""
+    s = jnp.clip(tau, 0.0, 1.0)
+    return s**5 * (126.0 + s * (-420.0 + s * (540.0 + s * (-315.0 + s * 70.0))))
+
+
+@pytree_dataclass
+class Setpoint:
+    """A move from ``start`` to ``end`` (each (x, z) in m) beginning at ``t_start`` (s) and
+    lasting ``duration`` (s), along a C^4 smoothstep; constant before and after."""
+
+    start: ArrayLike = (0.0, 0.0)
+    end: ArrayLike = (1.0, 1.0)
+    t_start: ArrayLike = 1.0
+    duration: ArrayLike = 3.0
+
+    def __call__(self, t: Array) -> Array:
+        start = jnp.asarray(self.start)
+        end = jnp.asarray(self.end)
+        blend = smoothstep_c4((t - self.t_start) / self.duration)
+        return start + (end - start) * blend
+
+
+@pytree_dataclass
+class FigureEight:
+    """A figure-eight (lemniscate of Gerono) centred at ``center`` (m):
+    ``x* = cx + a sin(w t)``, ``z* = cz + b sin(w t) cos(w t)``; a, b in m, w in rad/s."""
+
+    amplitude_x: ArrayLike = 1.0
+    amplitude_z: ArrayLike = 0.5
+    frequency: ArrayLike = 0.5
+    center: ArrayLike = (0.0, 0.0)
+
+    def __call__(self, t: Array) -> Array:
+        wt = self.frequency * t
+        c = jnp.asarray(self.center)
+        return jnp.stack([c[0] + self.amplitude_x * jnp.sin(wt),
+                          c[1] + self.amplitude_z * jnp.sin(wt) * jnp.cos(wt)])
+
+
+@pytree_dataclass
+class CallableReference:
+    """Wraps a user function ``fn(t) -> (x*, z*)`` written with ``jax.numpy``.
+
+    ``fn`` must be hashable (a module-level function or a ``functools.partial`` of one) and
+    differentiable four times; it is static metadata of the pytree.
+    """
+
+    fn: Any = static()
+
+    def __call__(self, t: Array) -> Array:
+        return jnp.asarray(self.fn(t))

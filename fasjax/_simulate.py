@@ -1,0 +1,300 @@
+"""The user-facing rollout functions: validation (before compiling), then the batched core."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax import Array
+
+from ._config import Config, controller_from_gains, design
+from ._gains import FASGains
+from ._metrics import DIAGNOSTICS, Certificate
+from ._plant import PlantParams
+from ._results import BatchResult, SimulationResult, make_signals
+from ._rollout import Options, Scenario, Shared, default_scenario_parts, run_batch
+
+
+def default_dtype() -> Any:
+    """float64 when ``jax_enable_x64`` is on, else float32."""
+    return jnp.zeros(()).dtype
+
+
+def resolve_dtype(x0: Any, dtype: Any = None) -> Any:
+    """The rollout precision: ``dtype`` if given, else float64 only when x64 is enabled and
+    the initial states are float64 (Python floats count as float64)."""
+    if dtype is not None:
+        dt = np.dtype(dtype)
+        if dt not in (np.float32, np.float64):
+            raise ValueError(f"dtype must be float32 or float64, got {dtype!r}")
+        if dt == np.float64 and default_dtype() != np.float64:
+            raise ValueError("dtype=float64 needs jax_enable_x64: call "
+                             "jax.config.update('jax_enable_x64', True) first")
+        return dt
+    a = np.asarray(x0)
+    if default_dtype() == np.float64 and a.dtype == np.float64:
+        return np.dtype(np.float64)
+    return np.dtype(np.float32)
+
+
+def cast_tree(tree: Any, dtype: Any) -> Any:
+    """Cast every real floating (or Python-number) leaf of ``tree`` to ``dtype``."""
+    def cast(leaf: Any) -> Any:
+        if isinstance(leaf, bool | np.bool_):
+            return leaf
+        if isinstance(leaf, float | int):
+            return jnp.asarray(leaf, dtype)
+        a = leaf if isinstance(leaf, jax.Array | jax.core.Tracer) else np.asarray(leaf)
+        if jnp.issubdtype(a.dtype, jnp.floating):
+            return jnp.asarray(a, dtype) if isinstance(a, jax.core.Tracer | jax.Array) \
+                else np.asarray(a, dtype)
+        return a
+    return jax.tree_util.tree_map(cast, tree)
+
+
+def steps_for(t_final: Any, dt: Any, *, name: str = "t_final") -> int:
+    """Number of steps of size dt in t_final; raises ValueError unless it is a positive
+    integer multiple."""
+    dt = _finite_positive("dt", dt)
+    t_final = _finite_positive(name, t_final)
+    n = round(t_final / dt)
+    if n < 1 or abs(n * dt - t_final) > 1e-9 * max(1.0, t_final):
+        raise ValueError(f"{name} = {t_final} must be a positive integer multiple of dt = {dt} "
+                         f"(nearest: {max(n, 1) * dt:g})")
+    return n
+
+
+def _finite_positive(name: str, value: Any) -> float:
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise TypeError(f"{name} must be a real number, got {value!r}") from None
+    if not (math.isfinite(v) and v > 0):
+        raise ValueError(f"{name} must be finite and > 0, got {value!r}")
+    return v
+
+
+def control_steps(cfg: Config, dt: float) -> int:
+    """The sample-and-hold period in steps (0 for a continuous-time controller)."""
+    if cfg.control_period is None:
+        return 0
+    return steps_for(cfg.control_period, dt, name="control_period")
+
+
+def check_initial_states(x0s: np.ndarray, theta_limit: float, name: str = "x0") -> None:
+    """Raise ValueError for a non-finite entry or |theta0| >= theta_limit (< pi/2)."""
+    if x0s.shape[-1:] != (6,):
+        raise ValueError(f"{name} must have 6 entries per state (x, z, theta, xdot, zdot, "
+                         f"thetadot), got shape {x0s.shape}")
+    bad = ~np.all(np.isfinite(x0s), axis=-1)
+    if np.any(bad):
+        idx = np.argwhere(np.atleast_1d(bad))[0].tolist()
+        raise ValueError(f"{name} must be finite; entry {idx} is {x0s[tuple(idx)] if idx else x0s}")
+    theta = np.abs(x0s[..., 2])
+    if np.any(theta >= theta_limit):
+        worst = float(np.max(theta))
+        raise ValueError(f"{name}: |theta0| = {worst:g} rad must be < theta_limit = "
+                         f"{theta_limit:g} rad (< pi/2, Assumption 2)")
+
+
+def make_shared(cfg: Config, dt: Any, *, gains: FASGains | None = None,
+                controller: Any = None, dtype: Any = np.float32) -> Shared:
+    """The batch-independent half of a rollout: controller, reference, model, certificate.
+
+    ``gains`` may be traced (``fasjax.design_gains`` inside ``grad``/``jacfwd``); by default
+    they are designed from ``cfg``. ``controller`` replaces the FAS controller (any object
+    with the :class:`fasjax.Controller` interface); the certificate (P, mu, eps) for the
+    Theorem 1 metrics is always ``cfg``'s FAS design.
+    """
+    gains = design(cfg) if gains is None else gains
+    ctrl = controller_from_gains(cfg, gains) if controller is None else controller
+    cert = Certificate(P_x=gains.x.P, P_z=gains.z.P, mu=gains.mu, epsilon=gains.epsilon)
+    shared = Shared(controller=ctrl, reference=cfg.reference, nominal_mass=cfg.mass,
+                    nominal_inertia=cfg.inertia, u_max=np.asarray(cfg.u_max), cert=cert,
+                    K_x=gains.x.K, dt=dt, theta_limit=cfg.theta_limit,
+                    divergence_limit=cfg.divergence_limit)
+    return cast_tree(shared, dtype)
+
+
+def _batch_size_of(tree: Any, name: str, batch: int) -> None:
+    for leaf in jax.tree_util.tree_leaves(tree):
+        shape = np.shape(leaf)
+        if not shape or shape[0] != batch:
+            raise ValueError(f"{name}: every array must have a leading batch axis of length "
+                             f"{batch} (the number of initial states), found shape {shape}")
+
+
+def make_scenarios(cfg: Config, x0s: Any, disturbances: Any = None, *, plants: Any = None,
+                   sensors: Any = None, dtype: Any = np.float32) -> Scenario:
+    """The per-trajectory half of a batched rollout, validated and cast.
+
+    Args:
+        x0s: (B, 6) initial states.
+        disturbances: a disturbance pytree whose leaves have a leading axis B, or None to use
+            ``cfg.disturbance`` for every trajectory (``cfg.disturbance = None``: none).
+        plants: a :class:`PlantParams` with (B,) leaves (model mismatch), or None for
+            ``cfg``'s true plant.
+        sensors: a sensor pytree with (B, ...) leaves, or None.
+    """
+    x0s = np.asarray(x0s, dtype=float)
+    if x0s.ndim != 2 or x0s.shape[1] != 6:
+        raise ValueError(f"x0s must have shape (B, 6), got {x0s.shape}")
+    batch = x0s.shape[0]
+    if batch < 1:
+        raise ValueError("x0s must hold at least one initial state")
+    check_initial_states(x0s, cfg.theta_limit, "x0s")
+
+    def broadcast(tree: Any) -> Any:
+        return jax.tree_util.tree_map(
+            lambda a: np.broadcast_to(np.asarray(a), (batch,) + np.shape(a)), tree)
+
+    if disturbances is None:
+        dist = broadcast(default_scenario_parts(cfg.disturbance))
+    else:
+        if not callable(disturbances):
+            raise TypeError(f"disturbances must be a callable disturbance pytree, got "
+                            f"{type(disturbances).__name__}")
+        _batch_size_of(disturbances, "disturbances", batch)
+        dist = disturbances
+    if plants is None:
+        plant = broadcast(cfg.true_plant)
+    else:
+        if not isinstance(plants, PlantParams):
+            raise TypeError(f"plants must be a fasjax.PlantParams, got {type(plants).__name__}")
+        plant = jax.tree_util.tree_map(
+            lambda a: np.broadcast_to(np.asarray(a), (batch,)) if np.ndim(a) == 0 else a, plants)
+        _batch_size_of(plant, "plants", batch)
+        for name in ("mass", "inertia", "gravity"):
+            vals = np.asarray(getattr(plant, name))
+            if not isinstance(vals, jax.core.Tracer) and not np.all(vals > 0):
+                raise ValueError(f"plants.{name} must be > 0 everywhere")
+    if sensors is not None:
+        _batch_size_of(sensors, "sensors", batch)
+    scen = Scenario(x0=x0s, disturbance=dist, plant=plant, sensor=sensors)
+    return cast_tree(scen, dtype)
+
+
+def pad_batch(scen: Scenario, multiple: int) -> tuple[Scenario, int]:
+    """Pad the batch (repeating trajectory 0) to a multiple of ``multiple``."""
+    batch = scen.x0.shape[0]
+    padded = -(-batch // multiple) * multiple
+    if padded == batch:
+        return scen, batch
+
+    def pad(a: Array) -> Array:
+        a = jnp.asarray(a)
+        fill = jnp.broadcast_to(a[:1], (padded - batch,) + a.shape[1:])
+        return jnp.concatenate([a, fill], axis=0)
+
+    return jax.tree_util.tree_map(pad, scen), batch
+
+
+def rollout(shared: Shared, scen: Scenario, options: Options,
+            devices: tuple[Any, ...] | None = None) -> tuple[dict, dict]:
+    """Batched rollout (differentiable): ``(metrics, trajectories)`` as JAX arrays, each
+    with the batch of ``scen`` as leading axis. Pads to whole blocks on every device."""
+    devices = tuple(jax.local_devices()) if devices is None else tuple(devices)
+    batch = scen.x0.shape[0]
+    per_device = -(-batch // len(devices))
+    block = max(1, min(options.block, per_device))
+    opts = options._replace(block=block)
+    padded, batch = pad_batch(scen, len(devices) * block)
+    metrics, traj = run_batch(shared, padded, opts, devices)
+    cut = lambda a: a[:batch]  # noqa: E731
+    return jax.tree_util.tree_map(cut, metrics), jax.tree_util.tree_map(cut, traj)
+
+
+def _options(cfg: Config, dt: float, t_final: float, save_every: int, diagnostics: str,
+             block: int, keep: bool) -> Options:
+    n = steps_for(t_final, dt)
+    if diagnostics not in DIAGNOSTICS:
+        raise ValueError(f"diagnostics must be one of {DIAGNOSTICS}, got {diagnostics!r}")
+    if not isinstance(save_every, int | np.integer) or save_every < 1:
+        raise ValueError(f"save_every must be a positive integer, got {save_every!r}")
+    if keep and n % save_every:
+        raise ValueError(f"save_every = {save_every} must divide the number of steps {n}")
+    if not isinstance(block, int | np.integer) or block < 1:
+        raise ValueError(f"block must be a positive integer, got {block!r}")
+    return Options(n_steps=n, save_every=int(save_every) if keep else 0,
+                   control_every=control_steps(cfg, dt), saturate=cfg.saturate,
+                   diagnostics=diagnostics, block=int(block))
+
+
+def simulate(cfg: Config, x0: Any, t_final: float = 20.0, dt: float = 1e-3, *,
+             save_every: int = 1, controller: Any = None, diagnostics: str = "full",
+             dtype: Any = None) -> SimulationResult:
+    """Simulate one closed-loop trajectory from ``x0`` (6,) over ``[0, t_final]`` s.
+
+    Args:
+        cfg: the setup (:func:`fasjax.paper_setup`).
+        x0: initial state x, z (m), theta (rad), xdot, zdot (m/s), thetadot (rad/s).
+        t_final: horizon in s, a positive multiple of ``dt``.
+        dt: RK4 step in s.
+        save_every: keep every ``save_every``-th step (output decimation).
+        controller: another controller with the :class:`fasjax.Controller` interface.
+        diagnostics: "basic", "lyapunov" or "full" (see :class:`fasjax.Options`).
+        dtype: float32 or float64 (default: float64 only if x64 is on and x0 is float64).
+    """
+    x0a = np.asarray(x0, dtype=float)
+    if x0a.shape != (6,):
+        raise ValueError(f"x0 must have shape (6,), got {x0a.shape}")
+    check_initial_states(x0a, cfg.theta_limit)
+    dtype = resolve_dtype(x0, dtype)
+    opts = _options(cfg, dt, t_final, save_every, diagnostics, 1, keep=True)
+    shared = make_shared(cfg, dt, controller=controller, dtype=dtype)
+    scen = make_scenarios(cfg, x0a[None], dtype=dtype)
+    metrics, traj = rollout(shared, scen, opts, devices=(jax.local_devices()[0],))
+    traj = {k: np.asarray(v[0]) for k, v in traj.items()}
+    metrics = {k: np.asarray(v[0]).item() for k, v in metrics.items()}
+    time = np.arange(traj["states"].shape[0]) * (save_every * float(dt))
+    ref = _reference_samples(cfg, time, dtype)
+    signals = make_signals(time, traj, ref, cfg.mass, cfg.inertia)
+    settings = dict(cfg.settings(), t_final=float(t_final), dt=float(dt), save_every=save_every,
+                    integrator="rk4", dtype=str(np.dtype(dtype)), diagnostics=diagnostics,
+                    controller=type(shared.controller).__name__)
+    return SimulationResult(time=time, states=traj["states"], inputs=traj["inputs"],
+                            inputs_raw=traj["inputs_raw"], reference=ref, signals=signals,
+                            metrics=metrics, settings=settings)
+
+
+def _reference_samples(cfg: Config, time: np.ndarray, dtype: Any) -> np.ndarray:
+    ref = cast_tree(cfg.reference, dtype)
+    ts = jnp.asarray(time, dtype)
+    return np.asarray(jax.jit(jax.vmap(lambda t: jnp.asarray(ref(t))))(ts))
+
+
+def simulate_batch(cfg: Config, x0s: Any, disturbances: Any = None, *, t_final: float = 20.0,
+                   dt: float = 1e-3, plants: Any = None, sensors: Any = None,
+                   controller: Any = None, metrics_only: bool = True, save_every: int = 1,
+                   diagnostics: str = "lyapunov", block: int = 256, devices: Any = None,
+                   dtype: Any = None) -> BatchResult:
+    """Simulate a batch of closed loops, one per row of ``x0s`` (B, 6).
+
+    The batch is sharded over ``devices`` (default: all local devices; on the CPU set
+    ``JAX_NUM_CPU_DEVICES`` to the core count before JAX starts) and rolled out in blocks
+    of ``block`` trajectories per device. With ``metrics_only`` (default) no trajectory is
+    kept, so memory does not grow with the horizon.
+
+    Args:
+        disturbances: a disturbance pytree with (B, ...) leaves, or None for
+            ``cfg.disturbance`` everywhere.
+        plants: a :class:`PlantParams` with (B,) leaves for model mismatch, or None.
+        sensors: a sensor pytree with (B, ...) leaves (measurement noise), or None.
+    """
+    x0a = np.asarray(x0s, dtype=float)
+    dtype = resolve_dtype(x0s, dtype)
+    opts = _options(cfg, dt, t_final, save_every, diagnostics, block, keep=not metrics_only)
+    shared = make_shared(cfg, dt, controller=controller, dtype=dtype)
+    scen = make_scenarios(cfg, x0a, disturbances, plants=plants, sensors=sensors, dtype=dtype)
+    metrics, traj = rollout(shared, scen, opts, devices=devices)
+    metrics = {k: np.asarray(v) for k, v in metrics.items()}
+    traj = {k: np.asarray(v) for k, v in traj.items()}
+    time = None if metrics_only else (
+        np.arange(traj["states"].shape[1]) * (save_every * float(dt)))
+    settings = dict(cfg.settings(), t_final=float(t_final), dt=float(dt), integrator="rk4",
+                    dtype=str(np.dtype(dtype)), diagnostics=diagnostics, block=opts.block,
+                    controller=type(shared.controller).__name__)
+    return BatchResult(metrics=metrics, time=time, trajectories=traj, settings=settings)
