@@ -1,11 +1,16 @@
 """Fixed-step RK4 rollouts of the closed loop in ``lax.scan``, single and batched.
 
-Data flow: a :class:`Shared` pytree (controller, reference, nominal model, certificate, step)
-is the same for every trajectory; a :class:`Scenario` pytree (initial state, disturbance,
-true plant, sensor) varies per trajectory and carries the batch axis. The reference and its
+Data flow: a :class:`Shared` pytree (controller, reference, nominal model, default
+disturbance and plant, certificate, step) is the same for every trajectory; a
+:class:`Scenario` pytree (initial state, and optionally its own disturbance, true plant and
+sensor) varies per trajectory and carries the batch axis. What all trajectories share is
+computed once per stage for the whole batch. The reference and its
 derivatives depend on time only: they are tabulated once per RK4 stage time, outside the
-batch. Batches are cut into blocks rolled out one after the other (``lax.map``), so that the
-working set stays in cache, and the blocks are spread over the devices (``shard_map``).
+batch. Every step emits a compact record; records are reduced into the metrics chunk by chunk
+(``_metrics``). Batches are cut into blocks rolled out one after the other (``lax.map``), so
+that the working set stays in cache, and the blocks are spread over the devices
+(``shard_map``). Inside a block the batch is the last axis of every carried array
+(struct-of-arrays), which the CPU vectorises well.
 """
 
 from __future__ import annotations
@@ -23,7 +28,7 @@ from ._derivatives import time_derivatives
 from ._disturbance import NoDisturbance
 from ._metrics import (
     Certificate,
-    Sample,
+    Chunk,
     accumulate,
     finalize,
     init_accumulators,
@@ -33,6 +38,9 @@ from ._plant import PlantParams, plant_rhs_thrusts, thrusts_from_inputs
 from ._pytree import pytree_dataclass
 from ._reference import reference_derivatives
 
+#: longest chunk of steps whose records are reduced together
+MAX_CHUNK = 32
+
 
 @pytree_dataclass
 class Scenario:
@@ -40,24 +48,30 @@ class Scenario:
 
     Attributes:
         x0: initial state (6,): x, z (m), theta (rad), xdot, zdot (m/s), thetadot (rad/s).
-        disturbance: callable pytree t -> (d1, d2, d3).
-        plant: the true vehicle parameters.
+        disturbance: callable pytree t -> (d1, d2, d3), or None for the shared one.
+        plant: the true vehicle parameters, or None for the shared ones.
         sensor: None (the controller sees the true state) or a pytree with
             ``measure(state, t) -> measured state``.
     """
 
     x0: Array
-    disturbance: Any
-    plant: PlantParams
+    disturbance: Any = None
+    plant: PlantParams | None = None
     sensor: Any = None
 
 
 @pytree_dataclass
 class Shared:
-    """What every trajectory of a rollout shares (no batch axis)."""
+    """What every trajectory of a rollout shares (no batch axis).
+
+    ``disturbance`` and ``plant`` apply to every trajectory whose :class:`Scenario` does not
+    bring its own.
+    """
 
     controller: Any
     reference: Any
+    disturbance: Any
+    plant: PlantParams
     nominal_mass: Array
     nominal_inertia: Array
     u_max: Array
@@ -77,7 +91,8 @@ class Options(NamedTuple):
         control_every: 0 for a continuous-time controller, else the sample-and-hold period
             in steps.
         saturate: clip inputs to ``u_max``.
-        diagnostics: "basic", "lyapunov" (adds V_x and Assumption 2) or "full" (adds phi_x).
+        diagnostics: "basic" (errors, inputs, thrusts, failures, V_z), "lyapunov" (adds V_x
+            on true derivatives and Assumption 2's x-channel term) or "full" (adds phi_x).
         block: trajectories per block (``lax.map`` over blocks).
     """
 
@@ -87,6 +102,19 @@ class Options(NamedTuple):
     saturate: bool = False
     diagnostics: str = "lyapunov"
     block: int = 256
+
+
+def chunk_length(opts: Options) -> int:
+    """Steps per metrics chunk: a divisor of n_steps, a multiple of save_every, <= MAX_CHUNK
+    where possible."""
+    n, every = opts.n_steps, max(opts.save_every, 1)
+    if every > MAX_CHUNK:
+        return every
+    best = every
+    for L in range(every, MAX_CHUNK + 1, every):
+        if n % L == 0:
+            best = L
+    return best
 
 
 class _Instant(NamedTuple):
@@ -109,9 +137,6 @@ class _Carry(NamedTuple):
     hold: _Hold
     alive: Array
     t_fail: Array
-    V0: Array
-    acc: dict
-    record: dict
 
 
 def _tree_axpy(a: Array, x: Any, y: Any) -> Any:
@@ -125,7 +150,15 @@ def _applied(shared: Shared, u: Array, opts: Options) -> Array:
 def _plant(shared: Shared, scen: Scenario, s: Array, u_app: Array, t: Array) -> Array:
     """Closed-loop plant: commanded inputs -> rotor thrusts (nominal model) -> eq. (1)."""
     f1, f2 = thrusts_from_inputs(u_app, shared.nominal_mass, shared.nominal_inertia)
-    return plant_rhs_thrusts(s, f1, f2, scen.disturbance(t), scen.plant)
+    return plant_rhs_thrusts(s, f1, f2, _disturbance(shared, scen)(t), _true_plant(shared, scen))
+
+
+def _disturbance(shared: Shared, scen: Scenario) -> Any:
+    return shared.disturbance if scen.disturbance is None else scen.disturbance
+
+
+def _true_plant(shared: Shared, scen: Scenario) -> PlantParams:
+    return shared.plant if scen.plant is None else scen.plant
 
 
 def _measure(scen: Scenario, s: Array, t: Array) -> Array:
@@ -138,17 +171,31 @@ def _control(shared: Shared, scen: Scenario, s: Array, c: Any, t: Array, ref: Ar
     return out, _applied(shared, out.u, opts)
 
 
+def _poison(valid: Array, x: Array) -> Array:
+    """NaN where the law was singular: the step's end state turns non-finite and the
+    trajectory is marked failed by the state check alone (no flags to carry per RK stage).
+    The selected-away branch was computed with safe denominators, so gradients stay finite."""
+    return jnp.where(valid, x, jnp.nan)
+
+
 def _continuous_field(shared: Shared, scen: Scenario, s: Array, c: Any, t: Array, ref: Array,
-                      opts: Options) -> _Instant:
+                      opts: Options, poison: bool = True) -> _Instant:
     out, u_app = _control(shared, scen, s, c, t, ref, opts)
-    return _Instant(out.u, u_app, _plant(shared, scen, s, u_app, t), out.dstate, out.valid)
+    if poison:  # one poisoned scalar suffices: it reaches x'' and z'' and the end state
+        u_app = jnp.stack([_poison(out.valid, u_app[0]), u_app[1]])
+    sdot = _plant(shared, scen, s, u_app, t)
+    return _Instant(out.u, u_app, sdot, out.dstate, out.valid)
+
+
+def _time(k: Array, shared: Shared) -> Array:
+    return k.astype(shared.dt.dtype) * shared.dt
 
 
 def _instant(shared: Shared, scen: Scenario, carry: _Carry, k: Array, ref_table: Array,
              opts: Options) -> tuple[_Instant, Any, _Hold]:
     """The closed loop at step k's start: inputs, derivatives, and (sampled control) the
     controller state and held inputs after this instant's sample."""
-    t = k.astype(carry.s.dtype) * shared.dt
+    t = _time(k, shared)
     if opts.control_every == 0:
         inst = _continuous_field(shared, scen, carry.s, carry.c, t, ref_table[2 * k], opts)
         return inst, carry.c, carry.hold
@@ -156,6 +203,7 @@ def _instant(shared: Shared, scen: Scenario, carry: _Carry, k: Array, ref_table:
     def sample(c: Any) -> tuple[Any, _Hold]:
         out, u_app = _control(shared, scen, carry.s, c, t, ref_table[2 * k], opts)
         period = opts.control_every * shared.dt
+        u_app = jnp.stack([_poison(out.valid, u_app[0]), u_app[1]])
         return _tree_axpy(period, out.dstate, c), _Hold(out.u, u_app, out.valid)
 
     c_next, hold = jax.lax.cond(k % opts.control_every == 0, sample,
@@ -165,12 +213,11 @@ def _instant(shared: Shared, scen: Scenario, carry: _Carry, k: Array, ref_table:
     return _Instant(hold.u_raw, hold.u_app, sdot, zeros, hold.valid), c_next, hold
 
 
-def _rk4(shared: Shared, scen: Scenario, carry: _Carry, c: Any, inst: _Instant, hold: _Hold,
-         k: Array, ref_table: Array, opts: Options) -> tuple[Array, Any, Array]:
-    """One classical RK4 step from the instant ``inst`` (the first stage)."""
+def _rk4(shared: Shared, scen: Scenario, s: Array, c: Any, inst: _Instant, hold: _Hold,
+         k: Array, ref_table: Array, opts: Options) -> tuple[Array, Any]:
+    """One classical RK4 step from the instant ``inst`` (its first stage)."""
     h = shared.dt
-    t = k.astype(carry.s.dtype) * h
-    s = carry.s
+    t = _time(k, shared)
     if opts.control_every == 0:
         def field(si: Array, ci: Any, ti: Array, ref: Array) -> _Instant:
             return _continuous_field(shared, scen, si, ci, ti, ref, opts)
@@ -185,8 +232,7 @@ def _rk4(shared: Shared, scen: Scenario, carry: _Carry, c: Any, inst: _Instant, 
         c_new = jax.tree_util.tree_map(
             lambda ci, a, b, cc, d: ci + (h / 6.0) * (a + 2.0 * (b + cc) + d),
             c, k1.cdot, k2.cdot, k3.cdot, k4.cdot)
-        valid = k1.valid & k2.valid & k3.valid & k4.valid
-        return s_new, c_new, valid
+        return s_new, c_new
 
     def f(si: Array, ti: Array) -> Array:
         return _plant(shared, scen, si, hold.u_app, ti)
@@ -195,112 +241,132 @@ def _rk4(shared: Shared, scen: Scenario, carry: _Carry, c: Any, inst: _Instant, 
     d2 = f(s + 0.5 * h * d1, t + 0.5 * h)
     d3 = f(s + 0.5 * h * d2, t + 0.5 * h)
     d4 = f(s + h * d3, t + h)
-    s_new = s + (h / 6.0) * (d1 + 2.0 * (d2 + d3) + d4)
-    return s_new, c, hold.valid
+    return s + (h / 6.0) * (d1 + 2.0 * (d2 + d3) + d4), c
 
 
-def _sample(shared: Shared, scen: Scenario, s: Array, c: Any, t: Array, ref: Array,
-            inst: _Instant, hold: _Hold, opts: Options) -> Sample:
-    """Error coordinates and lumped disturbances at one instant, on true derivatives
-    (differentiating the closed-loop flow by forward-mode autodiff)."""
-    dtype = s.dtype
-    e_z = jnp.stack([s[1] - ref[1, 0], s[4] - ref[1, 1]])
-    f1, f2 = thrusts_from_inputs(inst.u_app, shared.nominal_mass, shared.nominal_inertia)
-    zero = jnp.zeros((), dtype)
-    d = scen.disturbance(t)
+def _record(shared: Shared, scen: Scenario, s: Array, c: Any, t: Array, inst: _Instant,
+            hold: _Hold, alive: Array, opts: Options) -> dict[str, Array]:
+    """What one instant contributes to the metrics: state, commanded input, alive flag, d2,
+    and (diagnostics) the true x'', x''', x'''' along the closed-loop flow (forward-mode
+    autodiff of the vector field) with Assumption 2's term d1'' + (R1/cos^2 theta) d3."""
+    dist = _disturbance(shared, scen)
+    d = dist(t)
+    rec = {"s": s, "u_raw": inst.u_raw, "alive": alive, "d2": d[1]}
     if opts.diagnostics == "basic":
-        e_x = jnp.stack([s[0] - ref[0, 0], s[3] - ref[0, 1], zero, zero])
-        return Sample(e_x, e_z, inst.u_raw, jnp.minimum(f1, f2), zero, d[1], zero)
+        return rec
+    dtype = s.dtype
 
     def flow(si: Array, ci: Any, ti: Array) -> tuple[Array, Any]:
         if opts.control_every == 0:
             r = reference_derivatives(shared.reference, ti).astype(dtype)
-            fi = _continuous_field(shared, scen, si, ci, ti, r, opts)
+            fi = _continuous_field(shared, scen, si, ci, ti, r, opts, poison=False)
             return fi.sdot, fi.cdot
-        return (_plant(shared, scen, si, hold.u_app, ti),
+        return (_plant(shared, scen, si, _applied(shared, hold.u_raw, opts), ti),
                 jax.tree_util.tree_map(jnp.zeros_like, ci))
 
-    one = jnp.ones((), dtype)
-    tangent = (inst.sdot, inst.cdot, one)
-    (_, _), (s_dd, _) = jax.jvp(flow, (s, c, t), tangent)
-    e_x = jnp.stack([s[0] - ref[0, 0], s[3] - ref[0, 1], inst.sdot[3] - ref[0, 2],
-                     s_dd[3] - ref[0, 3]])
-    d1_ddot = time_derivatives(lambda ti: scen.disturbance(ti)[0], t, 2)[2]
-    psi_x = d1_ddot + inst.u_raw[0] * d[2] / jnp.cos(s[2])
-    phi_x = zero
+    # a singular instant has a poisoned (NaN) derivative: its trajectory fails in this step,
+    # and its record must stay finite
+    sdot = jnp.where(jnp.isfinite(inst.sdot), inst.sdot, 0.0)
+    tangent = (sdot, inst.cdot, jnp.ones((), dtype))
+    s_dd = jax.jvp(flow, (s, c, t), tangent)[1][0]
+    derivs = [sdot[3], s_dd[3]]
     if opts.diagnostics == "full":
         def second(si: Array, ci: Any, ti: Array) -> Array:
             fs, fc = flow(si, ci, ti)
             return jax.jvp(flow, (si, ci, ti), (fs, fc, jnp.ones_like(ti)))[1][0]
 
-        s_ddd = jax.jvp(second, (s, c, t), tangent)[1]
-        phi_x = s_ddd[3] + jnp.dot(shared.K_x, e_x) - ref[0, 4]
-    return Sample(e_x, e_z, inst.u_raw, jnp.minimum(f1, f2), psi_x, d[1], phi_x)
+        derivs.append(jax.jvp(second, (s, c, t), tangent)[1][3])
+    d1_ddot = time_derivatives(lambda ti: dist(ti)[0], t, 2)[2]
+    # R1 / cos^2(theta) = u1 / cos(theta) for the FAS law (eq. 6), any controller's u1 here
+    rec["psi_x"] = d1_ddot + inst.u_raw[0] * d[2] / jnp.cos(s[2])
+    rec["xd"] = jnp.stack(derivs)
+    return rec
 
 
-def _record(smp: Sample, s: Array, inst: _Instant, cert: Certificate) -> dict[str, Array]:
-    return {"states": s, "inputs": inst.u_app, "inputs_raw": inst.u_raw,
-            "V_z": lyapunov_value(cert.P_z, smp.e_z), "V_x": lyapunov_value(cert.P_x, smp.e_x),
-            "psi_x": smp.psi_x, "psi_z": smp.psi_z, "phi_x": smp.phi_x}
+def _chunk(shared: Shared, recs: dict[str, Array], t: Array, refs: Array, tail: Array,
+           opts: Options) -> Chunk:
+    """Samples of one trajectory over L instants (records with a leading axis L) -> Chunk."""
+    s = recs["s"]
+    L = t.shape[0]
+    zeros = jnp.zeros((L,), s.dtype)
+    if "xd" in recs:
+        xd = recs["xd"]
+        e_x = jnp.stack([s[:, 0] - refs[:, 0, 0], s[:, 3] - refs[:, 0, 1],
+                         xd[:, 0] - refs[:, 0, 2], xd[:, 1] - refs[:, 0, 3]])
+        psi_x = recs["psi_x"]
+    else:
+        e_x = jnp.stack([s[:, 0] - refs[:, 0, 0], s[:, 3] - refs[:, 0, 1], zeros, zeros])
+        psi_x = zeros
+    if opts.diagnostics == "full":
+        Kx = shared.K_x
+        phi_x = (recs["xd"][:, 2] + Kx[0] * e_x[0] + Kx[1] * e_x[1] + Kx[2] * e_x[2]
+                 + Kx[3] * e_x[3] - refs[:, 0, 4])
+    else:
+        phi_x = zeros
+    e_z = jnp.stack([s[:, 1] - refs[:, 1, 0], s[:, 4] - refs[:, 1, 1]])
+    u_raw = recs["u_raw"].T
+    u_app = _applied(shared, recs["u_raw"], opts).T
+    f1, f2 = thrusts_from_inputs(u_app.T, shared.nominal_mass, shared.nominal_inertia)
+    return Chunk(e_x=e_x, e_z=e_z, u_raw=u_raw, thrust_min=jnp.minimum(f1, f2), psi_x=psi_x,
+                 psi_z=recs["d2"], phi_x=phi_x, alive=recs["alive"], t=t, tail=tail)
 
 
-def _trajectory_init(shared: Shared, scen: Scenario, ref_table: Array,
-                     opts: Options) -> _Carry:
+def _saved(shared: Shared, recs: dict[str, Array], ch: Chunk, opts: Options) -> dict:
+    """The signals kept for a saved trajectory (leading axis: the saved instants)."""
+    return {"states": recs["s"], "inputs": _applied(shared, recs["u_raw"], opts),
+            "inputs_raw": recs["u_raw"],
+            "V_z": lyapunov_value(shared.cert.P_z, ch.e_z),
+            "V_x": lyapunov_value(shared.cert.P_x, ch.e_x),
+            "psi_x": ch.psi_x, "psi_z": ch.psi_z, "phi_x": ch.phi_x}
+
+
+def _init(shared: Shared, scen: Scenario, ref_table: Array, opts: Options) -> tuple:
+    """Initial carry, accumulators and V(0) = (V_x(0), V_z(0)) of one trajectory."""
     s = scen.x0
     dtype = s.dtype
     t0 = jnp.zeros((), dtype)
     c = shared.controller.init(_measure(scen, s, t0), t0)
     hold = _Hold(jnp.zeros(2, dtype), jnp.zeros(2, dtype), jnp.ones((), bool))
-    carry = _Carry(s, c, hold, jnp.ones((), bool), jnp.full((), jnp.inf, dtype),
-                   jnp.zeros(2, dtype), init_accumulators(dtype), {})
-    inst, c1, hold1 = _instant(shared, scen, carry, jnp.zeros((), jnp.int32), ref_table, opts)
-    smp = _sample(shared, scen, s, c, t0, ref_table[0], inst, hold1, opts)
-    V0 = jnp.stack([lyapunov_value(shared.cert.P_x, smp.e_x),
-                    lyapunov_value(shared.cert.P_z, smp.e_z)])
-    record = _record(smp, s, inst, shared.cert) if opts.save_every else {}
-    return carry._replace(V0=V0, record=record)
+    carry = _Carry(s, c, hold, jnp.ones((), bool), jnp.full((), jnp.inf, dtype))
+    k0 = jnp.zeros((), jnp.int32)
+    inst, _, hold0 = _instant(shared, scen, carry, k0, ref_table, opts)
+    rec = _record(shared, scen, s, c, t0, inst, hold0, carry.alive, opts)
+    ch = _chunk(shared, jax.tree_util.tree_map(lambda a: a[None], rec), t0[None],
+                ref_table[:1], jnp.zeros((1,), bool), opts)
+    V0 = jnp.stack([lyapunov_value(shared.cert.P_x, ch.e_x)[0],
+                    lyapunov_value(shared.cert.P_z, ch.e_z)[0]])
+    return carry, init_accumulators(dtype), V0
 
 
-def _trajectory_step(shared: Shared, scen: Scenario, carry: _Carry, k: Array,
-                     ref_table: Array, opts: Options) -> _Carry:
-    """Advance one trajectory by one RK4 step, folding the sample at step k into the metrics."""
-    dtype = carry.s.dtype
-    t = k.astype(dtype) * shared.dt
+def _step(shared: Shared, scen: Scenario, carry: _Carry, k: Array, ref_table: Array,
+          opts: Options) -> tuple[_Carry, dict]:
+    """Advance one trajectory by one RK4 step; return the record of step k's start."""
+    t = _time(k, shared)
     inst, c, hold = _instant(shared, scen, carry, k, ref_table, opts)
-    smp = _sample(shared, scen, carry.s, carry.c, t, ref_table[2 * k], inst, hold, opts)
-    tail = k >= (opts.n_steps // 2)
-    acc = accumulate(carry.acc, smp, t, carry.alive, tail, shared.u_max, shared.cert,
-                     (carry.V0[0], carry.V0[1]), opts.diagnostics)
-    record = carry.record
-    if opts.save_every:
-        new = _record(smp, carry.s, inst, shared.cert)
-        first = k % opts.save_every == 0
-        record = jax.tree_util.tree_map(lambda a, b: jnp.where(first, a, b), new, record)
-    s_new, c_new, valid = _rk4(shared, scen, carry, c, inst, hold, k, ref_table, opts)
-    ok = (valid & jnp.all(jnp.isfinite(s_new)) & (jnp.abs(s_new[2]) < shared.theta_limit)
-          & jnp.all(jnp.abs(s_new) < shared.divergence_limit))
-    ok = ok & jnp.all(jnp.array([jnp.all(jnp.isfinite(leaf))
-                                 for leaf in jax.tree_util.tree_leaves(c_new)] or [True]))
+    rec = _record(shared, scen, carry.s, carry.c, t, inst, hold, carry.alive, opts)
+    s_new, c_new = _rk4(shared, scen, carry.s, c, inst, hold, k, ref_table, opts)
+    # |.| < limit is False for NaN and inf, so this also catches non-finite states and
+    # singular stages (their derivatives were poisoned with NaN)
+    ok = (jnp.abs(s_new[2]) < shared.theta_limit) & jnp.all(
+        jnp.abs(s_new) < shared.divergence_limit)
+    for leaf in jax.tree_util.tree_leaves(c_new):
+        ok = ok & jnp.all(jnp.isfinite(leaf))
     alive = carry.alive & ok
     t_fail = jnp.where(carry.alive & ~ok, t + shared.dt, carry.t_fail)
-    keep = lambda new, old: jnp.where(alive, new, old)  # noqa: E731
-    s_out = keep(s_new, carry.s)
-    c_out = jax.tree_util.tree_map(keep, c_new, carry.c)
-    hold = _Hold(*(keep(a, b) for a, b in zip(hold, carry.hold, strict=True)))
-    return _Carry(s_out, c_out, hold, alive, t_fail, carry.V0, acc, record)
+
+    def keep(new: Any, old: Any) -> Any:
+        return jax.tree_util.tree_map(lambda a, b: jnp.where(alive, a, b), new, old)
+
+    hold = keep(hold, carry.hold) if opts.control_every else carry.hold
+    return _Carry(keep(s_new, carry.s), keep(c_new, carry.c), hold, alive, t_fail), rec
 
 
-def _trajectory_final(shared: Shared, scen: Scenario, carry: _Carry, ref_table: Array,
-                      opts: Options) -> tuple[dict, dict]:
+def _final_record(shared: Shared, scen: Scenario, carry: _Carry, ref_table: Array,
+                  opts: Options) -> dict:
     k = jnp.asarray(opts.n_steps, jnp.int32)
-    t = k.astype(carry.s.dtype) * shared.dt
     inst, _, hold = _instant(shared, scen, carry, k, ref_table, opts)
-    smp = _sample(shared, scen, carry.s, carry.c, t, ref_table[2 * k], inst, hold, opts)
-    acc = accumulate(carry.acc, smp, t, carry.alive, jnp.ones((), bool), shared.u_max,
-                     shared.cert, (carry.V0[0], carry.V0[1]), opts.diagnostics)
-    metrics = finalize(acc, ~carry.alive, carry.t_fail, opts.diagnostics)
-    record = _record(smp, carry.s, inst, shared.cert) if opts.save_every else {}
-    return metrics, record
+    return _record(shared, scen, carry.s, carry.c, _time(k, shared), inst, hold, carry.alive,
+                   opts)
 
 
 def rollout_block(shared: Shared, scen: Scenario, ref_table: Array,
@@ -310,32 +376,56 @@ def rollout_block(shared: Shared, scen: Scenario, ref_table: Array,
     Returns ``(metrics, trajectory)``: per-trajectory metrics, and (if ``save_every``) the
     saved samples with shape (batch, n_saved, ...).
     """
-    v_init = jax.vmap(lambda sc: _trajectory_init(shared, sc, ref_table, opts))
-    v_step = jax.vmap(lambda sc, c, k: _trajectory_step(shared, sc, c, k, ref_table, opts),
-                      in_axes=(0, 0, None))
-    v_final = jax.vmap(lambda sc, c: _trajectory_final(shared, sc, c, ref_table, opts))
-    carry = v_init(scen)
+    L = chunk_length(opts)
+    n_chunks = opts.n_steps // L
+    half = opts.n_steps // 2
+    dtype = scen.x0.dtype
+    # batch-last carry: vmap with axis -1 for everything the scans carry
+    carry, acc, V0 = jax.vmap(lambda sc: _init(shared, sc, ref_table, opts), out_axes=-1)(scen)
+    v_step = jax.vmap(lambda sc, c, k: _step(shared, sc, c, k, ref_table, opts),
+                      in_axes=(0, -1, None), out_axes=-1)
 
-    def body(c: _Carry, k: Array) -> tuple[_Carry, None]:
-        return v_step(scen, c, k), None
+    def reduce(acc: dict, recs: dict, ks: Array, save: bool) -> tuple[dict, dict]:
+        t = ks.astype(dtype) * shared.dt
+        refs = ref_table[2 * ks]
+        tail = ks >= half
 
-    steps = jnp.arange(opts.n_steps, dtype=jnp.int32)
-    if opts.save_every:
-        n_save = opts.n_steps // opts.save_every
+        def one(a: dict, r: dict, v0: Array) -> tuple[dict, dict]:
+            ch = _chunk(shared, r, t, refs, tail, opts)
+            a = accumulate(a, ch, shared.u_max, shared.cert, v0, opts.diagnostics)
+            if not save:
+                return a, {}
+            pick = slice(None, None, opts.save_every)
+            sub = jax.tree_util.tree_map(lambda x: x[pick], r)
+            ch_sub = Chunk(*(x[..., pick] for x in ch))
+            return a, _saved(shared, sub, ch_sub, opts)
 
-        def outer(c: _Carry, ks: Array) -> tuple[_Carry, dict]:
-            c, _ = jax.lax.scan(body, c, ks)
-            return c, c.record
+        rec_axes = jax.tree_util.tree_map(lambda _: -1, recs)
+        return jax.vmap(one, in_axes=(-1, rec_axes, -1), out_axes=(-1, 0))(acc, recs, V0)
 
-        carry, saved = jax.lax.scan(outer, carry, steps.reshape(n_save, opts.save_every))
-        metrics, last = v_final(scen, carry)
-        traj = jax.tree_util.tree_map(
-            lambda a, b: jnp.concatenate([jnp.swapaxes(a, 0, 1), b[:, None]], axis=1),
-            saved, last)
-        return metrics, traj
-    carry, _ = jax.lax.scan(body, carry, steps)
-    metrics, _ = v_final(scen, carry)
-    return metrics, {}
+    def chunk_body(state: tuple, ks: Array) -> tuple[tuple, dict]:
+        c, a = state
+        c, recs = jax.lax.scan(lambda cc, k: v_step(scen, cc, k), c, ks)
+        a, saved = reduce(a, recs, ks, bool(opts.save_every))
+        return (c, a), saved
+
+    steps = jnp.arange(opts.n_steps, dtype=jnp.int32).reshape(n_chunks, L)
+    (carry, acc), saved = jax.lax.scan(chunk_body, (carry, acc), steps)
+    last = jax.vmap(lambda sc, c: _final_record(shared, sc, c, ref_table, opts),
+                    in_axes=(0, -1), out_axes=-1)(scen, carry)
+    last = jax.tree_util.tree_map(lambda a: a[None], last)
+    k_end = jnp.full((1,), opts.n_steps, jnp.int32)
+    acc, saved_last = reduce(acc, last, k_end, bool(opts.save_every))
+    metrics = jax.vmap(lambda a, al, tf: finalize(a, ~al, tf, opts.diagnostics),
+                       in_axes=(-1, -1, -1))(acc, carry.alive, carry.t_fail)
+    if not opts.save_every:
+        return metrics, {}
+    # saved: (n_chunks, batch, L/save_every, ...) -> (batch, n_saved + 1, ...)
+    traj = jax.tree_util.tree_map(
+        lambda a, b: jnp.concatenate(
+            [jnp.moveaxis(a, 1, 0).reshape((a.shape[1], -1) + a.shape[3:]), b], axis=1),
+        saved, saved_last)
+    return metrics, traj
 
 
 def reference_table(reference: Any, dt: Array, n_steps: int, dtype: Any) -> Array:
@@ -379,6 +469,7 @@ def _run(shared: Shared, scen: Scenario, opts: Options,
 run_batch = jax.jit(_run, static_argnames=("opts", "devices"))
 
 
-def default_scenario_parts(disturbance: Any) -> Any:
+def no_disturbance_if_none(disturbance: Any) -> Any:
     """``None`` means no disturbance."""
     return NoDisturbance() if disturbance is None else disturbance
+

@@ -15,7 +15,7 @@ from ._gains import FASGains
 from ._metrics import DIAGNOSTICS, Certificate
 from ._plant import PlantParams
 from ._results import BatchResult, SimulationResult, make_signals
-from ._rollout import Options, Scenario, Shared, default_scenario_parts, run_batch
+from ._rollout import Options, Scenario, Shared, no_disturbance_if_none, run_batch
 
 
 def default_dtype() -> Any:
@@ -112,7 +112,9 @@ def make_shared(cfg: Config, dt: Any, *, gains: FASGains | None = None,
     gains = design(cfg) if gains is None else gains
     ctrl = controller_from_gains(cfg, gains) if controller is None else controller
     cert = Certificate(P_x=gains.x.P, P_z=gains.z.P, mu=gains.mu, epsilon=gains.epsilon)
-    shared = Shared(controller=ctrl, reference=cfg.reference, nominal_mass=cfg.mass,
+    shared = Shared(controller=ctrl, reference=cfg.reference,
+                    disturbance=no_disturbance_if_none(cfg.disturbance), plant=cfg.true_plant,
+                    nominal_mass=cfg.mass,
                     nominal_inertia=cfg.inertia, u_max=np.asarray(cfg.u_max), cert=cert,
                     K_x=gains.x.K, dt=dt, theta_limit=cfg.theta_limit,
                     divergence_limit=cfg.divergence_limit)
@@ -134,9 +136,9 @@ def make_scenarios(cfg: Config, x0s: Any, disturbances: Any = None, *, plants: A
     Args:
         x0s: (B, 6) initial states.
         disturbances: a disturbance pytree whose leaves have a leading axis B, or None to use
-            ``cfg.disturbance`` for every trajectory (``cfg.disturbance = None``: none).
+            ``cfg.disturbance`` for every trajectory (shared, computed once per stage).
         plants: a :class:`PlantParams` with (B,) leaves (model mismatch), or None for
-            ``cfg``'s true plant.
+            ``cfg``'s true plant (shared).
         sensors: a sensor pytree with (B, ...) leaves, or None.
     """
     x0s = np.asarray(x0s, dtype=float)
@@ -147,29 +149,23 @@ def make_scenarios(cfg: Config, x0s: Any, disturbances: Any = None, *, plants: A
         raise ValueError("x0s must hold at least one initial state")
     check_initial_states(x0s, cfg.theta_limit, "x0s")
 
-    def broadcast(tree: Any) -> Any:
-        return jax.tree_util.tree_map(
-            lambda a: np.broadcast_to(np.asarray(a), (batch,) + np.shape(a)), tree)
-
-    if disturbances is None:
-        dist = broadcast(default_scenario_parts(cfg.disturbance))
-    else:
+    dist = None
+    if disturbances is not None:
         if not callable(disturbances):
             raise TypeError(f"disturbances must be a callable disturbance pytree, got "
                             f"{type(disturbances).__name__}")
         _batch_size_of(disturbances, "disturbances", batch)
         dist = disturbances
-    if plants is None:
-        plant = broadcast(cfg.true_plant)
-    else:
+    plant = None
+    if plants is not None:
         if not isinstance(plants, PlantParams):
             raise TypeError(f"plants must be a fasjax.PlantParams, got {type(plants).__name__}")
         plant = jax.tree_util.tree_map(
             lambda a: np.broadcast_to(np.asarray(a), (batch,)) if np.ndim(a) == 0 else a, plants)
         _batch_size_of(plant, "plants", batch)
         for name in ("mass", "inertia", "gravity"):
-            vals = np.asarray(getattr(plant, name))
-            if not isinstance(vals, jax.core.Tracer) and not np.all(vals > 0):
+            vals = getattr(plant, name)
+            if not isinstance(vals, jax.core.Tracer) and not np.all(np.asarray(vals) > 0):
                 raise ValueError(f"plants.{name} must be > 0 everywhere")
     if sensors is not None:
         _batch_size_of(sensors, "sensors", batch)
