@@ -6,6 +6,7 @@ Data flow: configuration (:func:`paper_setup`, :class:`Config`) -> gain design
 (:func:`simulate`, :func:`simulate_batch`, :func:`rollout`) -> metrics -> report.
 """
 
+from . import families
 from ._config import (
     GAIN_PRESETS,
     PRINTED_X_POLES,
@@ -20,7 +21,17 @@ from ._config import (
 )
 from ._controller import Controller, ControlOutput, FASController, FASTerms, fas_law
 from ._derivatives import time_derivatives
-from ._disturbance import Disturbance, NoDisturbance, Sinusoid, SumOf, paper_disturbance
+from ._disturbance import (
+    BandLimited,
+    Bias,
+    Disturbance,
+    Gust,
+    NoDisturbance,
+    Sinusoid,
+    Step,
+    SumOf,
+    paper_disturbance,
+)
 from ._gains import (
     ChannelGains,
     FASGains,
@@ -55,6 +66,7 @@ from ._reference import (
 )
 from ._results import BatchResult, SimulationResult
 from ._rollout import Options, Scenario, Shared
+from ._sensor import SensorNoise
 from ._simulate import (
     make_scenarios,
     make_shared,
@@ -70,7 +82,8 @@ __all__ = [
     "GAIN_PRESETS", "PRINTED_X_POLES", "PRINTED_Z_POLES", "STATED_X_POLES", "STATED_Z_POLES",
     "Config", "controller_from_gains", "design", "make_controller", "paper_setup",
     "ControlOutput", "Controller", "FASController", "FASTerms", "fas_law", "time_derivatives",
-    "Disturbance", "NoDisturbance", "Sinusoid", "SumOf", "paper_disturbance",
+    "BandLimited", "Bias", "Disturbance", "Gust", "NoDisturbance", "Sinusoid", "Step", "SumOf",
+    "paper_disturbance", "families", "SensorNoise",
     "ChannelGains", "FASGains", "characteristic_coefficients", "companion", "compensator_gain",
     "condition1_margin", "design_channel", "design_gains", "eigvec_P", "lemma2_gains",
     "lemma2_V", "lyapunov_P", "p_last_column", "METRIC_DOCS", "Certificate", "lyapunov_value",

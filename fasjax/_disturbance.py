@@ -55,6 +55,61 @@ class Sinusoid:
 
 
 @pytree_dataclass
+class Bias:
+    """Constant offset ``d(t) = value`` (3,), in the channels' units."""
+
+    value: ArrayLike
+
+    def __call__(self, t: Array) -> Array:
+        return jnp.broadcast_to(jnp.asarray(self.value), (3,)) + jnp.zeros_like(t)
+
+
+@pytree_dataclass
+class Step:
+    """Per-channel step ``d_i(t) = size_i`` for ``t >= onset_i`` (s), else 0."""
+
+    onset: ArrayLike
+    size: ArrayLike
+
+    def __call__(self, t: Array) -> Array:
+        size = jnp.broadcast_to(jnp.asarray(self.size), (3,))
+        return jnp.where(t >= self.onset, size, jnp.zeros_like(size))
+
+
+@pytree_dataclass
+class Gust:
+    """Per-channel "1 - cos" gust: ``d_i = size_i/2 (1 - cos(2 pi (t - onset_i)/duration_i))``
+    for ``onset_i <= t <= onset_i + duration_i`` (s), else 0. It peaks at ``size_i``."""
+
+    onset: ArrayLike
+    duration: ArrayLike
+    size: ArrayLike
+
+    def __call__(self, t: Array) -> Array:
+        tau = (t - self.onset) / self.duration
+        inside = (tau >= 0.0) & (tau <= 1.0)
+        shape = 0.5 * (1.0 - jnp.cos(2.0 * math.pi * jnp.clip(tau, 0.0, 1.0)))
+        size = jnp.broadcast_to(jnp.asarray(self.size), (3,))
+        return jnp.where(inside, size * shape, jnp.zeros_like(size))
+
+
+@pytree_dataclass
+class BandLimited:
+    """A band-limited random signal per channel: a sum of K sinusoids.
+
+    ``d_i(t) = sum_k amplitude[i, k] sin(frequency[i, k] t + phase[i, k])``, shapes (3, K);
+    frequencies in rad/s. Drawn reproducibly by :func:`fasjax.families.sample_band_limited`.
+    """
+
+    amplitude: ArrayLike
+    frequency: ArrayLike
+    phase: ArrayLike
+
+    def __call__(self, t: Array) -> Array:
+        return jnp.sum(self.amplitude * jnp.sin(self.frequency * t + self.phase), axis=-1)
+
+
+@pytree_dataclass
 class SumOf:
     """The sum of several disturbances (a tuple of pytrees)."""
 

@@ -171,18 +171,9 @@ def _control(shared: Shared, scen: Scenario, s: Array, c: Any, t: Array, ref: Ar
     return out, _applied(shared, out.u, opts)
 
 
-def _poison(valid: Array, x: Array) -> Array:
-    """NaN where the law was singular: the step's end state turns non-finite and the
-    trajectory is marked failed by the state check alone (no flags to carry per RK stage).
-    The selected-away branch was computed with safe denominators, so gradients stay finite."""
-    return jnp.where(valid, x, jnp.nan)
-
-
 def _continuous_field(shared: Shared, scen: Scenario, s: Array, c: Any, t: Array, ref: Array,
-                      opts: Options, poison: bool = True) -> _Instant:
+                      opts: Options) -> _Instant:
     out, u_app = _control(shared, scen, s, c, t, ref, opts)
-    if poison:  # one poisoned scalar suffices: it reaches x'' and z'' and the end state
-        u_app = jnp.stack([_poison(out.valid, u_app[0]), u_app[1]])
     sdot = _plant(shared, scen, s, u_app, t)
     return _Instant(out.u, u_app, sdot, out.dstate, out.valid)
 
@@ -203,7 +194,6 @@ def _instant(shared: Shared, scen: Scenario, carry: _Carry, k: Array, ref_table:
     def sample(c: Any) -> tuple[Any, _Hold]:
         out, u_app = _control(shared, scen, carry.s, c, t, ref_table[2 * k], opts)
         period = opts.control_every * shared.dt
-        u_app = jnp.stack([_poison(out.valid, u_app[0]), u_app[1]])
         return _tree_axpy(period, out.dstate, c), _Hold(out.u, u_app, out.valid)
 
     c_next, hold = jax.lax.cond(k % opts.control_every == 0, sample,
@@ -259,17 +249,14 @@ def _record(shared: Shared, scen: Scenario, s: Array, c: Any, t: Array, inst: _I
     def flow(si: Array, ci: Any, ti: Array) -> tuple[Array, Any]:
         if opts.control_every == 0:
             r = reference_derivatives(shared.reference, ti).astype(dtype)
-            fi = _continuous_field(shared, scen, si, ci, ti, r, opts, poison=False)
+            fi = _continuous_field(shared, scen, si, ci, ti, r, opts)
             return fi.sdot, fi.cdot
         return (_plant(shared, scen, si, _applied(shared, hold.u_raw, opts), ti),
                 jax.tree_util.tree_map(jnp.zeros_like, ci))
 
-    # a singular instant has a poisoned (NaN) derivative: its trajectory fails in this step,
-    # and its record must stay finite
-    sdot = jnp.where(jnp.isfinite(inst.sdot), inst.sdot, 0.0)
-    tangent = (sdot, inst.cdot, jnp.ones((), dtype))
+    tangent = (inst.sdot, inst.cdot, jnp.ones((), dtype))
     s_dd = jax.jvp(flow, (s, c, t), tangent)[1][0]
-    derivs = [sdot[3], s_dd[3]]
+    derivs = [inst.sdot[3], s_dd[3]]
     if opts.diagnostics == "full":
         def second(si: Array, ci: Any, ti: Array) -> Array:
             fs, fc = flow(si, ci, ti)
@@ -345,8 +332,12 @@ def _step(shared: Shared, scen: Scenario, carry: _Carry, k: Array, ref_table: Ar
     inst, c, hold = _instant(shared, scen, carry, k, ref_table, opts)
     rec = _record(shared, scen, carry.s, carry.c, t, inst, hold, carry.alive, opts)
     s_new, c_new = _rk4(shared, scen, carry.s, c, inst, hold, k, ref_table, opts)
-    # |.| < limit is False for NaN and inf, so this also catches non-finite states and
-    # singular stages (their derivatives were poisoned with NaN)
+    # A law singular at the step's start (its safe denominators kept every stage finite)
+    # poisons the end state; a singularity reached inside the step shows at the next start.
+    # |.| < limit is False for NaN and inf, so one check catches both and divergence. The
+    # poison enters after the last stage, so no NaN meets a zero cotangent: gradients stay
+    # finite in reverse mode too.
+    s_new = jnp.where(inst.valid, s_new, jnp.nan)
     ok = (jnp.abs(s_new[2]) < shared.theta_limit) & jnp.all(
         jnp.abs(s_new) < shared.divergence_limit)
     for leaf in jax.tree_util.tree_leaves(c_new):

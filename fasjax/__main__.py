@@ -1,0 +1,5 @@
+import sys
+
+from fasjax.cli import main
+
+sys.exit(main())

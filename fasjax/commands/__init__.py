@@ -1,0 +1,1 @@
+"""Sub-commands of the ``fasjax`` command line (one module each)."""
