@@ -47,6 +47,13 @@ from ._gains import (
     lyapunov_P,
     p_last_column,
 )
+from ._io import (
+    atomic_write_json,
+    atomic_write_npz,
+    atomic_write_text,
+    load_gains,
+    save_gains,
+)
 from ._metrics import METRIC_DOCS, Certificate, lyapunov_value, theorem1_envelope
 from ._plant import (
     INPUT_NAMES,
@@ -91,5 +98,6 @@ __all__ = [
     "plant_rhs", "plant_rhs_thrusts", "thrusts_from_inputs", "CallableReference",
     "FigureEight", "PaperReference", "Setpoint", "reference_derivatives", "BatchResult",
     "SimulationResult", "Options", "Scenario", "Shared", "make_scenarios", "make_shared",
-    "rollout", "simulate", "simulate_batch", "steps_for",
+    "rollout", "simulate", "simulate_batch", "steps_for", "atomic_write_json",
+    "atomic_write_npz", "atomic_write_text", "load_gains", "save_gains",
 ]
