@@ -125,7 +125,7 @@ ACCUMULATORS: tuple[str, ...] = (
     "sse_ex_tail", "sse_ez_tail", "n_tail", "peak_u1", "peak_u2", "max_bound_excess",
     "n_violation", "min_thrust", "V_z_max", "V_z_final", "V_z_tail_max", "theorem1_ratio_z",
     "psi_z_max", "V_x_max", "V_x_final", "V_x_tail_max", "theorem1_ratio_x", "psi_x_max",
-    "phi_x_max")
+    "phi_x_max", "V0_x", "V0_z")
 
 
 def init_accumulators(dtype: jnp.dtype) -> dict[str, Array]:
@@ -136,9 +136,14 @@ def init_accumulators(dtype: jnp.dtype) -> dict[str, Array]:
 
 
 def accumulate(acc: dict[str, Array], ch: Chunk, u_max: Array, cert: Certificate,
-               V0: Array, diagnostics: str) -> dict[str, Array]:
-    """Fold a chunk of samples into the accumulators (``V0`` = (V_x(0), V_z(0)))."""
+               diagnostics: str) -> dict[str, Array]:
+    """Fold a chunk of samples into the accumulators.
+
+    The first chunk starts at t = 0 and sets V(0) for the envelope of eq. (34), computed by
+    the same operations as every later V, so that the ratio at t = 0 is exactly 1.
+    """
     dtype = acc["n"].dtype
+    first = acc["n"] == 0
     zero = jnp.zeros((), dtype)
     w = ch.alive
     wt = w & ch.tail
@@ -176,18 +181,20 @@ def accumulate(acc: dict[str, Array], ch: Chunk, u_max: Array, cert: Certificate
                                     jnp.min(jnp.where(w, ch.thrust_min, jnp.inf)))
     floor = jnp.finfo(dtype).tiny
     V_z = lyapunov_value(cert.P_z, ch.e_z)
+    out["V0_z"] = V0_z = jnp.where(first, V_z[0], acc["V0_z"])
     mx("V_z_max", V_z)
     last("V_z_final", V_z)
     mx("V_z_tail_max", V_z, wt)
-    env_z = jnp.maximum(theorem1_envelope(V0[1], ch.t, cert.mu, cert.epsilon), floor)
+    env_z = jnp.maximum(theorem1_envelope(V0_z, ch.t, cert.mu, cert.epsilon), floor)
     mx("theorem1_ratio_z", V_z / env_z)
     mx("psi_z_max", jnp.abs(ch.psi_z))
     if diagnostics in ("lyapunov", "full"):
         V_x = lyapunov_value(cert.P_x, ch.e_x)
+        out["V0_x"] = V0_x = jnp.where(first, V_x[0], acc["V0_x"])
         mx("V_x_max", V_x)
         last("V_x_final", V_x)
         mx("V_x_tail_max", V_x, wt)
-        env_x = jnp.maximum(theorem1_envelope(V0[0], ch.t, cert.mu, cert.epsilon), floor)
+        env_x = jnp.maximum(theorem1_envelope(V0_x, ch.t, cert.mu, cert.epsilon), floor)
         mx("theorem1_ratio_x", V_x / env_x)
         mx("psi_x_max", jnp.abs(ch.psi_x))
     if diagnostics == "full":

@@ -307,22 +307,15 @@ def _saved(shared: Shared, recs: dict[str, Array], ch: Chunk, opts: Options) -> 
             "psi_x": ch.psi_x, "psi_z": ch.psi_z, "phi_x": ch.phi_x}
 
 
-def _init(shared: Shared, scen: Scenario, ref_table: Array, opts: Options) -> tuple:
-    """Initial carry, accumulators and V(0) = (V_x(0), V_z(0)) of one trajectory."""
+def _init(shared: Shared, scen: Scenario, opts: Options) -> tuple[_Carry, dict]:
+    """Initial carry and accumulators of one trajectory."""
     s = scen.x0
     dtype = s.dtype
     t0 = jnp.zeros((), dtype)
     c = shared.controller.init(_measure(scen, s, t0), t0)
     hold = _Hold(jnp.zeros(2, dtype), jnp.zeros(2, dtype), jnp.ones((), bool))
     carry = _Carry(s, c, hold, jnp.ones((), bool), jnp.full((), jnp.inf, dtype))
-    k0 = jnp.zeros((), jnp.int32)
-    inst, _, hold0 = _instant(shared, scen, carry, k0, ref_table, opts)
-    rec = _record(shared, scen, s, c, t0, inst, hold0, carry.alive, opts)
-    ch = _chunk(shared, jax.tree_util.tree_map(lambda a: a[None], rec), t0[None],
-                ref_table[:1], jnp.zeros((1,), bool), opts)
-    V0 = jnp.stack([lyapunov_value(shared.cert.P_x, ch.e_x)[0],
-                    lyapunov_value(shared.cert.P_z, ch.e_z)[0]])
-    return carry, init_accumulators(dtype), V0
+    return carry, init_accumulators(dtype)
 
 
 def _step(shared: Shared, scen: Scenario, carry: _Carry, k: Array, ref_table: Array,
@@ -372,7 +365,7 @@ def rollout_block(shared: Shared, scen: Scenario, ref_table: Array,
     half = opts.n_steps // 2
     dtype = scen.x0.dtype
     # batch-last carry: vmap with axis -1 for everything the scans carry
-    carry, acc, V0 = jax.vmap(lambda sc: _init(shared, sc, ref_table, opts), out_axes=-1)(scen)
+    carry, acc = jax.vmap(lambda sc: _init(shared, sc, opts), out_axes=-1)(scen)
     v_step = jax.vmap(lambda sc, c, k: _step(shared, sc, c, k, ref_table, opts),
                       in_axes=(0, -1, None), out_axes=-1)
 
@@ -381,9 +374,9 @@ def rollout_block(shared: Shared, scen: Scenario, ref_table: Array,
         refs = ref_table[2 * ks]
         tail = ks >= half
 
-        def one(a: dict, r: dict, v0: Array) -> tuple[dict, dict]:
+        def one(a: dict, r: dict) -> tuple[dict, dict]:
             ch = _chunk(shared, r, t, refs, tail, opts)
-            a = accumulate(a, ch, shared.u_max, shared.cert, v0, opts.diagnostics)
+            a = accumulate(a, ch, shared.u_max, shared.cert, opts.diagnostics)
             if not save:
                 return a, {}
             pick = slice(None, None, opts.save_every)
@@ -392,7 +385,7 @@ def rollout_block(shared: Shared, scen: Scenario, ref_table: Array,
             return a, _saved(shared, sub, ch_sub, opts)
 
         rec_axes = jax.tree_util.tree_map(lambda _: -1, recs)
-        return jax.vmap(one, in_axes=(-1, rec_axes, -1), out_axes=(-1, 0))(acc, recs, V0)
+        return jax.vmap(one, in_axes=(-1, rec_axes), out_axes=(-1, 0))(acc, recs)
 
     def chunk_body(state: tuple, ks: Array) -> tuple[tuple, dict]:
         c, a = state
