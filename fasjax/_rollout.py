@@ -393,6 +393,9 @@ def rollout_block(shared: Shared, scen: Scenario, ref_table: Array,
         a, saved = reduce(a, recs, ks, bool(opts.save_every))
         return (c, a), saved
 
+    # reverse mode keeps only each chunk's carry and recomputes its steps: memory bounded by
+    # n_steps / L carries instead of every stage's residuals (no cost in forward mode)
+    chunk_body = jax.checkpoint(chunk_body, prevent_cse=False)
     steps = jnp.arange(opts.n_steps, dtype=jnp.int32).reshape(n_chunks, L)
     (carry, acc), saved = jax.lax.scan(chunk_body, (carry, acc), steps)
     last = jax.vmap(lambda sc, c: _final_record(shared, sc, c, ref_table, opts),

@@ -1,0 +1,137 @@
+"""Benchmark of the batched rollout against NumPy and scipy, in one run.
+
+    python benchmarks/rollout.py            # full size (B = 10^4, 20 s, dt = 1 ms)
+    python benchmarks/rollout.py --quick    # a small check
+
+Prints trajectory-steps per second for (a) fasjax's batched rollout (float32, RK4,
+metrics only, all CPU devices), (b) the same closed loop as a NumPy-vectorised RK4 over the
+batch, (c) scipy's solve_ivp (RK45, rtol 1e-8) one trajectory at a time; the ratios a/b and
+a/c; the compile time; the cost of one gradient (forward and reverse mode) relative to one
+forward rollout of the same batch; and the peak memory. Targets (issue 2): a/b >= 10,
+a/c >= 2000, compile <= 10 s, gradient <= 5x forward, a >= 1.5e7 trajectory-steps/s.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import resource
+import sys
+import time
+
+os.environ.setdefault("JAX_NUM_CPU_DEVICES", str(os.cpu_count() or 1))
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+
+import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+from scipy.integrate import solve_ivp  # noqa: E402
+
+import _numpy_loop  # noqa: E402
+import fasjax as fj  # noqa: E402
+
+
+def peak_rss_gb() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024**2
+
+
+def initial_states(n: int, seed: int = 0) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    x0 = np.zeros((n, 6))
+    x0[:, 1] = 1.0
+    x0[:, 3] = 1.0  # on the reference at t = 0, then perturbed
+    x0 += rng.normal(0.0, 0.05, (n, 6)) * np.array([1, 1, 0.2, 1, 1, 0.2])
+    return x0
+
+
+def bench_jax(cfg: fj.Config, B: int, t_final: float, dt: float, block: int) -> dict:
+    x0 = initial_states(B)
+    kw = dict(t_final=t_final, dt=dt, diagnostics="basic", block=block)
+    t0 = time.perf_counter()
+    fj.simulate_batch(cfg, x0, **kw)
+    first = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    out = fj.simulate_batch(cfg, x0, **kw)
+    run = time.perf_counter() - t0
+    n_steps = round(t_final / dt)
+    return {"tps": B * n_steps / run, "compile": first - run, "run": run,
+            "failed": int(out.failed.sum())}
+
+
+def bench_numpy(cfg: fj.Config, B: int, dt: float, n_steps: int) -> float:
+    g = fj.design(cfg)
+    s0 = initial_states(B).T.astype(np.float32)
+    Kx, Kz = g.x.K.astype(np.float32), g.z.K.astype(np.float32)
+    _numpy_loop.rollout(s0, 2, dt, Kx, Kz, np.float32(cfg.gravity))
+    t0 = time.perf_counter()
+    _numpy_loop.rollout(s0, n_steps, dt, Kx, Kz, np.float32(cfg.gravity))
+    return B * n_steps / (time.perf_counter() - t0)
+
+
+def bench_scipy(cfg: fj.Config, n_traj: int, t_final: float, dt: float) -> float:
+    g = fj.design(cfg)
+    x0 = initial_states(n_traj)
+    t0 = time.perf_counter()
+    for i in range(n_traj):
+        solve_ivp(lambda t, s: _numpy_loop.rhs(s, t, g.x.K, g.z.K, cfg.gravity),
+                  (0.0, t_final), x0[i], method="RK45", rtol=1e-8)
+    # equivalent fixed-step work: trajectories x (t_final / dt) steps
+    return n_traj * round(t_final / dt) / (time.perf_counter() - t0)
+
+
+def bench_gradient(cfg: fj.Config, B: int, t_final: float, dt: float) -> dict:
+    n_steps = round(t_final / dt)
+    scen = fj.make_scenarios(cfg, initial_states(B), dtype=np.float32)
+    opts = fj.Options(n_steps=n_steps, diagnostics="basic", block=min(B, 256))
+
+    def loss(p: jax.Array) -> jax.Array:
+        g = fj.design_gains(p[:4], p[4:6], mu=cfg.mu, epsilon=jnp.exp(p[6]),
+                            rho=jnp.asarray(cfg.rho, jnp.float32))
+        shared = fj.make_shared(cfg, dt, gains=g, dtype=np.float32)
+        m, _ = fj.rollout(shared, scen, opts)
+        return jnp.mean(m["rms_ex"] ** 2 + m["rms_ez"] ** 2)
+
+    p0 = jnp.asarray(list(cfg.x_poles) + list(cfg.z_poles) + [np.log(cfg.epsilon)], jnp.float32)
+    out = {}
+    for name, fn in (("forward", jax.jit(loss)), ("jacfwd", jax.jit(jax.jacfwd(loss))),
+                     ("grad", jax.jit(jax.grad(loss)))):
+        jax.block_until_ready(fn(p0))
+        t0 = time.perf_counter()
+        jax.block_until_ready(fn(p0))
+        out[name] = time.perf_counter() - t0
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="small sizes, to check it runs")
+    ap.add_argument("--batch", type=int, default=None)
+    ap.add_argument("--block", type=int, default=256)
+    args = ap.parse_args()
+    B = args.batch or (512 if args.quick else 10_000)
+    t_final = 2.0 if args.quick else 20.0
+    dt = 1e-3
+    cfg = fj.paper_setup()
+    print(f"devices: {jax.devices()}  (B = {B}, {t_final:g} s, dt = {dt:g}, float32, RK4)")
+    a = bench_jax(cfg, B, t_final, dt, args.block)
+    print(f"(a) fasjax batched rollout : {a['tps']:.3g} traj-steps/s  (run {a['run']:.2f} s, "
+          f"compile {a['compile']:.2f} s, failed {a['failed']})")
+    b = bench_numpy(cfg, B, dt, n_steps=200 if not args.quick else 50)
+    print(f"(b) NumPy vectorised RK4   : {b:.3g} traj-steps/s")
+    c = bench_scipy(cfg, 2 if args.quick else 3, t_final, dt)
+    print(f"(c) scipy solve_ivp RK45   : {c:.3g} traj-steps/s (equivalent 1 ms steps)")
+    gB = 64 if args.quick else 256
+    gr = bench_gradient(cfg, gB, t_final, dt)
+    print(f"gradient, B = {gB}: forward {gr['forward']:.2f} s, jacfwd {gr['jacfwd']:.2f} s "
+          f"({gr['jacfwd'] / gr['forward']:.1f}x), grad {gr['grad']:.2f} s "
+          f"({gr['grad'] / gr['forward']:.1f}x)")
+    print(f"ratios: a/b = {a['tps'] / b:.1f} (target >= 10), a/c = {a['tps'] / c:.0f} "
+          f"(target >= 2000); compile {a['compile']:.1f} s (target <= 10); best gradient "
+          f"{min(gr['jacfwd'], gr['grad']) / gr['forward']:.1f}x forward (target <= 5); "
+          f"a = {a['tps']:.3g} (target >= 1.5e7)")
+    print(f"peak memory (max RSS of this process): {peak_rss_gb():.2f} GB")
+
+
+if __name__ == "__main__":
+    main()
