@@ -132,7 +132,7 @@ class _Hold(NamedTuple):
 
 
 class _Carry(NamedTuple):
-    s: Array
+    s: tuple  # six scalars (x, z, theta, xdot, zdot, thetadot): batched, six flat rows
     c: Any
     hold: _Hold
     alive: Array
@@ -182,23 +182,23 @@ def _time(k: Array, shared: Shared) -> Array:
     return k.astype(shared.dt.dtype) * shared.dt
 
 
-def _instant(shared: Shared, scen: Scenario, carry: _Carry, k: Array, ref_table: Array,
-             opts: Options) -> tuple[_Instant, Any, _Hold]:
-    """The closed loop at step k's start: inputs, derivatives, and (sampled control) the
-    controller state and held inputs after this instant's sample."""
+def _instant(shared: Shared, scen: Scenario, s: Array, carry: _Carry, k: Array,
+             ref_table: Array, opts: Options) -> tuple[_Instant, Any, _Hold]:
+    """The closed loop at step k's start (state ``s``): inputs, derivatives, and (sampled
+    control) the controller state and held inputs after this instant's sample."""
     t = _time(k, shared)
     if opts.control_every == 0:
-        inst = _continuous_field(shared, scen, carry.s, carry.c, t, ref_table[2 * k], opts)
+        inst = _continuous_field(shared, scen, s, carry.c, t, ref_table[2 * k], opts)
         return inst, carry.c, carry.hold
 
     def sample(c: Any) -> tuple[Any, _Hold]:
-        out, u_app = _control(shared, scen, carry.s, c, t, ref_table[2 * k], opts)
+        out, u_app = _control(shared, scen, s, c, t, ref_table[2 * k], opts)
         period = opts.control_every * shared.dt
         return _tree_axpy(period, out.dstate, c), _Hold(out.u, u_app, out.valid)
 
     c_next, hold = jax.lax.cond(k % opts.control_every == 0, sample,
                                 lambda c: (c, carry.hold), carry.c)
-    sdot = _plant(shared, scen, carry.s, hold.u_app, t)
+    sdot = _plant(shared, scen, s, hold.u_app, t)
     zeros = jax.tree_util.tree_map(jnp.zeros_like, carry.c)
     return _Instant(hold.u_raw, hold.u_app, sdot, zeros, hold.valid), c_next, hold
 
@@ -314,7 +314,8 @@ def _init(shared: Shared, scen: Scenario, opts: Options) -> tuple[_Carry, dict]:
     t0 = jnp.zeros((), dtype)
     c = shared.controller.init(_measure(scen, s, t0), t0)
     hold = _Hold(jnp.zeros(2, dtype), jnp.zeros(2, dtype), jnp.ones((), bool))
-    carry = _Carry(s, c, hold, jnp.ones((), bool), jnp.full((), jnp.inf, dtype))
+    carry = _Carry(tuple(s[i] for i in range(6)), c, hold, jnp.ones((), bool),
+                   jnp.full((), jnp.inf, dtype))
     return carry, init_accumulators(dtype)
 
 
@@ -322,9 +323,10 @@ def _step(shared: Shared, scen: Scenario, carry: _Carry, k: Array, ref_table: Ar
           opts: Options) -> tuple[_Carry, dict]:
     """Advance one trajectory by one RK4 step; return the record of step k's start."""
     t = _time(k, shared)
-    inst, c, hold = _instant(shared, scen, carry, k, ref_table, opts)
-    rec = _record(shared, scen, carry.s, carry.c, t, inst, hold, carry.alive, opts)
-    s_new, c_new = _rk4(shared, scen, carry.s, c, inst, hold, k, ref_table, opts)
+    s = jnp.stack(carry.s)
+    inst, c, hold = _instant(shared, scen, s, carry, k, ref_table, opts)
+    rec = _record(shared, scen, s, carry.c, t, inst, hold, carry.alive, opts)
+    s_new, c_new = _rk4(shared, scen, s, c, inst, hold, k, ref_table, opts)
     # A law singular at the step's start (its safe denominators kept every stage finite)
     # poisons the end state; a singularity reached inside the step shows at the next start.
     # |.| < limit is False for NaN and inf, so one check catches both and divergence. The
@@ -342,15 +344,17 @@ def _step(shared: Shared, scen: Scenario, carry: _Carry, k: Array, ref_table: Ar
         return jax.tree_util.tree_map(lambda a, b: jnp.where(alive, a, b), new, old)
 
     hold = keep(hold, carry.hold) if opts.control_every else carry.hold
-    return _Carry(keep(s_new, carry.s), keep(c_new, carry.c), hold, alive, t_fail), rec
+    s_out = keep(s_new, s)
+    return _Carry(tuple(s_out[i] for i in range(6)), keep(c_new, carry.c), hold, alive,
+                  t_fail), rec
 
 
 def _final_record(shared: Shared, scen: Scenario, carry: _Carry, ref_table: Array,
                   opts: Options) -> dict:
     k = jnp.asarray(opts.n_steps, jnp.int32)
-    inst, _, hold = _instant(shared, scen, carry, k, ref_table, opts)
-    return _record(shared, scen, carry.s, carry.c, _time(k, shared), inst, hold, carry.alive,
-                   opts)
+    s = jnp.stack(carry.s)
+    inst, _, hold = _instant(shared, scen, s, carry, k, ref_table, opts)
+    return _record(shared, scen, s, carry.c, _time(k, shared), inst, hold, carry.alive, opts)
 
 
 def rollout_block(shared: Shared, scen: Scenario, ref_table: Array,
