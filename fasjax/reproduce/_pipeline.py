@@ -1,0 +1,118 @@
+"""The whole reproduction, end to end: settings -> cases -> figures -> sensitivity ->
+summary.json -> report.md, every file written atomically into one output folder."""
+
+from __future__ import annotations
+
+import os
+import pathlib
+import sys
+import tempfile
+import time
+from collections.abc import Callable, Iterable
+from typing import Any
+
+from .._io import atomic_write_json, atomic_write_npz, atomic_write_text
+from ._cases import run_cases
+from ._figures import figure_arrays, make_figures, save_figures
+from ._report import build_summary, render_report
+from ._schema import schema_text
+from ._sensitivity import run_sensitivity
+from ._settings import ReproduceSettings
+
+
+def check_writable(out: str | os.PathLike) -> pathlib.Path:
+    """Create ``out`` if needed and prove that a file can be written there.
+
+    Raises PermissionError / NotADirectoryError-as-ValueError with a one-line reason.
+    """
+    path = pathlib.Path(out)
+    if path.exists() and not path.is_dir():
+        raise ValueError(f"--out {str(path)!r} exists and is not a folder")
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        fd, probe = tempfile.mkstemp(prefix=".write-test.", dir=path)
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as exc:
+        raise PermissionError(f"cannot write to the output folder {str(path)!r}: "
+                              f"{exc.strerror or exc}") from None
+    return path
+
+
+class Stages:
+    """Printed progress ("[i/n] ...") and per-stage wall times."""
+
+    def __init__(self, n: int, quiet: bool = False, stream: Any = None) -> None:
+        self.n, self.i, self.quiet = n, 0, quiet
+        self.stream = stream or sys.stderr
+        self.timing: dict[str, float] = {}
+        self._t0 = time.perf_counter()
+        self._current: str | None = None
+        self._start = self._t0
+
+    def __call__(self, name: str) -> None:
+        self._close()
+        self.i += 1
+        self._current, self._start = name, time.perf_counter()
+        self.say(f"[{self.i}/{self.n}] {name}")
+
+    def say(self, msg: str) -> None:
+        if not self.quiet:
+            print(f"fasjax reproduce: {msg}", file=self.stream, flush=True)
+
+    def _close(self) -> None:
+        if self._current is not None:
+            self.timing[self._current] = time.perf_counter() - self._start
+            self._current = None
+
+    def done(self) -> dict[str, float]:
+        self._close()
+        self.timing["total"] = time.perf_counter() - self._t0
+        return self.timing
+
+
+def _tqdm(quiet: bool) -> Callable[[Iterable], Iterable]:
+    def wrap(it: Iterable) -> Iterable:
+        if quiet:
+            return it
+        from tqdm.auto import tqdm
+
+        return tqdm(it, desc="sensitivity runs", unit="run", file=sys.stderr, leave=False)
+    return wrap
+
+
+def reproduce(settings: ReproduceSettings, out: str | os.PathLike, *,
+              command: str = "fasjax reproduce", quiet: bool = False,
+              fresh: bool = False) -> dict[str, Any]:
+    """Run the reproduction and write every output file into ``out``; returns the summary.
+
+    Files: fig2_states, fig3_errors, fig4_trajectory, fig5_thrusts, fig_lyapunov (.png and
+    .pdf), figure_data.npz, summary.json, summary.schema.json, report.md and (if run)
+    sensitivity.json, which also lets an interrupted run resume (``fresh`` ignores it).
+    """
+    path = check_writable(out)
+    stages = Stages(5 if settings.sensitivity else 4, quiet)
+    stages("simulating Section 5 with and without the compensator")
+    cases = run_cases(settings, stages.say)
+    stages("drawing the figures")
+    figures = make_figures(cases)
+    files = save_figures(figures, path, settings.dpi)
+    atomic_write_npz(path / "figure_data.npz", figure_arrays(cases))
+    files.append("figure_data.npz")
+    sens = None
+    if settings.sensitivity:
+        stages("sensitivity table")
+        cache = path / "sensitivity.json"
+        if fresh and cache.exists():
+            cache.unlink()
+        sens = run_sensitivity(settings, cache, _tqdm(quiet))
+        files.append("sensitivity.json")
+    stages("writing summary.json and report.md")
+    files += ["summary.json", "summary.schema.json", "report.md"]
+    timing = stages.done()
+    summary = build_summary(settings, cases, sens, files, timing, command)
+    atomic_write_text(path / "summary.schema.json", schema_text())
+    atomic_write_json(path / "summary.json", summary)
+    atomic_write_text(path / "report.md", render_report(summary))
+    stages.say(f"done in {timing['total']:.1f} s; wrote {len(files)} files to {path}")
+    return summary

@@ -1,0 +1,312 @@
+"""summary.json and report.md: the results as machine-readable data and as readable tables.
+
+Data flow: cases + sensitivity record (lower layers) -> :func:`build_summary` (a plain dict
+following ``SUMMARY_SCHEMA``) -> :func:`render_report` (Markdown from the summary only).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from .. import __version__
+from .._config import design
+from ._cases import Case, baseline_names, reduction_percent
+from ._figures import FIGURES
+from ._schema import SUMMARY_FORMAT
+from ._settings import (
+    INITIAL_STATE_DOCS,
+    JUSTIFICATIONS,
+    PAPER_REDUCTIONS,
+    ReproduceSettings,
+    base_config,
+    chosen_x0,
+)
+
+
+def jsonable(obj: Any) -> Any:
+    """Plain JSON types; non-finite floats become None."""
+    if isinstance(obj, dict):
+        return {str(k): jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return jsonable(obj.tolist())
+    if isinstance(obj, bool | np.bool_):
+        return bool(obj)
+    if isinstance(obj, int | np.integer):
+        return int(obj)
+    if isinstance(obj, float | np.floating):
+        f = float(obj)
+        return f if math.isfinite(f) else None
+    if isinstance(obj, complex):
+        return [obj.real, obj.imag]
+    return obj
+
+
+def _reductions(case: dict[str, Any], nominal: dict[str, Any]) -> dict[str, Any]:
+    out = {}
+    diverged = case["failed"] or nominal["failed"]
+    for k, paper in PAPER_REDUCTIONS.items():
+        r = float("nan") if diverged else reduction_percent(case[k], nominal[k])
+        out[k] = {"measured_percent": r, "paper_percent": paper, "difference_pp": r - paper}
+    return out
+
+
+def settings_record(settings: ReproduceSettings) -> dict[str, Any]:
+    """Every setting used by the main runs, with the reasons for the unstated ones."""
+    cfg = base_config(settings)
+    name = settings.initial_state
+    return dict(
+        initial_state=dict(name=name, value=chosen_x0(settings).tolist(),
+                           description=INITIAL_STATE_DOCS.get(name, "given with --x0")),
+        t_final=settings.t_final, dt=settings.dt, save_every=settings.save_every,
+        integrator="rk4 (classical, fixed step)",
+        control="continuous time (the law is evaluated in every RK4 stage)",
+        mu=cfg.mu, p_method=cfg.p_method, lyapunov_q=cfg.lyapunov_q,
+        Q=f"{cfg.lyapunov_q:g} I" if cfg.p_method == "lyapunov" else "unused (P = V^-T V^-1)",
+        gains_variant=cfg.gains_variant, eq19=cfg.eq19, epsilon=cfg.epsilon,
+        rho=list(cfg.rho), x_poles=list(cfg.settings()["x_poles"]),
+        z_poles=list(cfg.settings()["z_poles"]), u_max=list(cfg.u_max),
+        saturate=cfg.saturate, dtype=settings.dtype, disturbance=repr(cfg.disturbance),
+        reference=repr(cfg.reference), mass=cfg.mass, inertia=cfg.inertia,
+        gravity=cfg.gravity, gains_file=settings.gains_file, compare=settings.compare,
+        sensitivity=settings.sensitivity, full=settings.full,
+        justifications=dict(JUSTIFICATIONS), config=cfg.settings())
+
+
+def build_summary(settings: ReproduceSettings, cases: Sequence[Case],
+                  sensitivity: dict[str, Any] | None, files: list[str],
+                  timing: dict[str, float], command: str) -> dict[str, Any]:
+    """The content of summary.json (validated by the tests against ``SUMMARY_SCHEMA``)."""
+    cfg = base_config(settings)
+    g = design(cfg)
+    metrics = {c.name: dict(c.metrics(), label=c.label, controller=c.controller) for c in cases}
+    nominal = metrics["nominal"]
+    others = {n: _reductions(m, nominal) for n, m in metrics.items()
+              if n not in ("nominal", "robust")}
+    baselines = [c.name for c in cases if c.controller is not None]
+    if not settings.compare:
+        note = "not requested (pass --compare to add the registered baseline controllers)"
+    elif baselines:
+        note = f"baselines compared: {', '.join(baselines)}"
+    else:
+        note = ("no baseline controllers are registered in fasjax.controllers besides "
+                "fas/fas_nominal, so there is nothing to compare")
+    return jsonable(dict(
+        format=SUMMARY_FORMAT, fasjax_version=__version__, command=command,
+        paper=dict(reductions_percent=dict(PAPER_REDUCTIONS), u_max=list(cfg.u_max),
+                   rho=list(cfg.rho), epsilon=cfg.epsilon),
+        settings=settings_record(settings),
+        gains=dict(A_x=g.x.A, A_z=g.z.A, K_x=g.x.K, K_z=g.z.K, P_x=g.x.P, P_z=g.z.P,
+                   bound_V=float(g.bound)),
+        cases=metrics, reductions=_reductions(metrics["robust"], nominal),
+        other_reductions=others, sensitivity=sensitivity,
+        compare=dict(requested=settings.compare, baselines=baselines, note=note),
+        files=files, timing_s=timing))
+
+
+# --------------------------------------------------------------------------------------
+# Markdown
+# --------------------------------------------------------------------------------------
+
+def fmt(v: Any, digits: int = 4) -> str:
+    """A number for a table: 4 significant digits, '—' for null."""
+    if v is None:
+        return "—"
+    if isinstance(v, bool):
+        return "yes" if v else "no"
+    if isinstance(v, int | float):
+        return f"{v:.{digits}g}"
+    return str(v)
+
+
+def _pct(v: float | None) -> str:
+    return "—" if v is None else f"{v:.1f} %"
+
+
+def _table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(r) + " |" for r in rows]
+    return "\n".join(lines)
+
+
+_CASE_ROWS = (("max_abs_ex", "max \\|e_x\\| [m]"), ("max_abs_ez", "max \\|e_z\\| [m]"),
+              ("rms_ex", "RMS e_x [m]"), ("rms_ez", "RMS e_z [m]"),
+              ("max_abs_ex_tail", "max \\|e_x\\|, 2nd half [m]"),
+              ("max_abs_ez_tail", "max \\|e_z\\|, 2nd half [m]"),
+              ("peak_u1", "peak \\|u1\\| [m/s²]"), ("peak_u2", "peak \\|u2\\| [rad/s²]"),
+              ("min_thrust", "smallest rotor thrust [N]"),
+              ("bound_violation", "\\|u\\| > 50 at some time"),
+              ("max_bound_excess", "largest excess over 50"),
+              ("failed", "diverged / failed"),
+              ("theorem1_ratio_z", "max V_z / envelope (≤ 1: Thm 1 holds)"),
+              ("theorem1_ratio_x", "max V_x / envelope (≤ 1: Thm 1 holds)"),
+              ("psi_x_max", "peak \\|ψ_x\\| (Assumption 2) [m/s⁴]"),
+              ("phi_x_max", "peak \\|φ_x\\| (true lumped) [m/s⁴]"))
+
+
+_ERR_LABEL = {"max_abs_ex": "max \\|e_x\\|", "max_abs_ez": "max \\|e_z\\|"}
+
+
+def _cell(row: dict[str, Any]) -> str:
+    if row["diverged"]:
+        return "diverged †"
+    txt = f"{row['reduction_ex_percent']:.1f} / {row['reduction_ez_percent']:.1f}"
+    if row["bounds_broken"]:
+        txt += " ‡"
+    return f"**{txt}**" if row["reproduces"] else txt
+
+
+def sensitivity_markdown(sens: dict[str, Any]) -> str:
+    """The table: one line per (gains, P, mu, eq. 19), one column per named start."""
+    named = [s for s in sens["settings"]["initial_states"] if not s.startswith("random_")]
+    named = [s for s in INITIAL_STATE_DOCS if s in named]
+    has_random = any(s.startswith("random_") for s in sens["settings"]["initial_states"])
+    groups: dict[tuple, dict[str, Any]] = {}
+    for r in sens["rows"]:
+        key = (r["gains"], r["p_method"], r["mu"], r["eq19"])
+        groups.setdefault(key, {})[r["initial_state"]] = r
+    header = ["gains", "P", "μ [1/s]", "eq. 19"] + named
+    if has_random:
+        header.append("16 random starts: median (min, max)")
+    lines = []
+    for (gains, pm, mu, eq19), by_start in groups.items():
+        cells = [gains, "Lyapunov, Q = qI" if pm == "lyapunov" else "V⁻ᵀV⁻¹", fmt(mu), eq19]
+        cells += [_cell(by_start[s]) if s in by_start else "" for s in named]
+        if has_random:
+            rs = [r for s, r in by_start.items() if s.startswith("random_")]
+            ok = [r for r in rs if not r["diverged"]]
+            if ok:
+                ex = np.array([r["reduction_ex_percent"] for r in ok])
+                ez = np.array([r["reduction_ez_percent"] for r in ok])
+                cells.append(f"{np.median(ex):.1f} ({ex.min():.1f}, {ex.max():.1f}) / "
+                             f"{np.median(ez):.1f} ({ez.min():.1f}, {ez.max():.1f})"
+                             + (f", {len(rs) - len(ok)} diverged" if len(ok) < len(rs) else ""))
+            else:
+                cells.append("all diverged †")
+        lines.append(cells)
+    return _table(header, lines)
+
+
+def verdict(sens: dict[str, Any]) -> str:
+    """A plain sentence: does any combination reproduce 40.9 % / 53.0 %, and which."""
+    tol = sens["settings"]["tolerance_pp"]
+    p = PAPER_REDUCTIONS
+    def name(r: dict[str, Any]) -> str:
+        return (f"gains {r['gains']}, P {r['p_method']}, μ = {fmt(r['mu'])}, eq. 19 "
+                f"{r['eq19']}, start {r['initial_state']}: {r['reduction_ex_percent']:.1f} % / "
+                f"{r['reduction_ez_percent']:.1f} %"
+                + (" (breaks the input bounds)" if r["bounds_broken"] else ""))
+    if sens["matches"]:
+        lst = "; ".join(name(r) for r in sens["matches"])
+        return (f"**Yes**: {len(sens['matches'])} combination(s) reproduce "
+                f"{p['max_abs_ex']} % / {p['max_abs_ez']} % within ±{tol:g} percentage points: "
+                f"{lst}.")
+    out = (f"**No**: none of the {sens['n_rows']} combinations reproduces "
+           f"{p['max_abs_ex']} % / {p['max_abs_ez']} % (within ±{tol:g} percentage points on "
+           "both).")
+    if sens["closest"] is not None:
+        c = sens["closest"]
+        out += f" The closest is {name(c)} ({c['distance_pp']:.1f} pp away)."
+    return out
+
+
+def render_report(summary: dict[str, Any]) -> str:
+    """report.md, from the summary alone."""
+    s = summary["settings"]
+    cases = summary["cases"]
+    red = summary["reductions"]
+    out = ["# Reproduction of Section 5 of the FAS quadrotor paper", "",
+           f"Produced by `{summary['command']}` (fasjax {summary['fasjax_version']}). "
+           "Every number below comes from this run; the same data are in `summary.json` "
+           "(schema: `docs/reproduce_schema.json`) and the figure data in `figure_data.npz`.",
+           "", "## What this run did", ""]
+    sens = summary["sensitivity"]
+    srun = ("no sensitivity study (--no-sensitivity)" if sens is None else
+            f"the sensitivity table ({sens['n_rows']} combinations, horizon "
+            f"{fmt(sens['settings']['t_final'])} s"
+            f"{', --full' if sens['settings']['full'] else ''})")
+    out += [f"The paper's scenario (m = {fmt(s['mass'])} kg, J = {fmt(s['inertia'])} kg·m², "
+            f"g = {fmt(s['gravity'])} m/s², d1 = d2 = d3 = 0.02 sin(πt), x* = sin t, "
+            f"z* = cos t, ε = {fmt(s['epsilon'])}, ρ = {s['rho']}) over {fmt(s['t_final'])} s "
+            f"with and without the robust compensator, then {srun}.", "",
+            "## Settings (the paper states none of the starred ones)", "",
+            _table(["setting", "value", "why"], [
+                ["initial state *", f"{s['initial_state']['name']}: "
+                 f"{[round(v, 6) + 0.0 for v in s['initial_state']['value']]}",
+                 s["initial_state"]["description"]],
+                ["horizon *", f"{fmt(s['t_final'])} s", s["justifications"]["t_final"]],
+                ["step *", f"{fmt(s['dt'])} s", s["justifications"]["dt"]],
+                ["integrator *", s["integrator"] + "; " + s["control"],
+                 s["justifications"]["integrator"]],
+                ["μ *", f"{fmt(s['mu'])} 1/s", s["justifications"]["mu"]],
+                ["P *", f"{s['p_method']}, Q = {s['Q']}", s["justifications"]["p_method"]],
+                ["gains", s["gains_variant"], s["justifications"]["gains"]],
+                ["eq. (19)", s["eq19"], s["justifications"]["eq19"]],
+                ["precision *", s["dtype"], s["justifications"]["dtype"]],
+                ["input saturation", "on" if s["saturate"] else "off (bounds only measured)",
+                 "Assumption 2 bounds |u1|, |u2| ≤ 50"],
+                ["initial-state choice", "", s["justifications"]["initial_state"]]]), ""]
+    g = summary["gains"]
+    out += ["## Gains", "",
+            f"A^x = {[fmt(v, 6) for v in g['A_x']]}, A^z = {[fmt(v, 6) for v in g['A_z']]}; "
+            f"with the compensator K^x = {[fmt(v, 5) for v in g['K_x']]}, "
+            f"K^z = {[fmt(v, 5) for v in g['K_z']]}; Theorem 1 bound on V: ε/μ = "
+            f"{fmt(g['bound_V'])}.", "", "## Results", ""]
+    names = list(cases)
+    out += [_table(["metric"] + [cases[n]["label"] for n in names],
+                   [[lab] + [fmt(cases[n][k]) for n in names] for k, lab in _CASE_ROWS]), ""]
+    out += ["Reduction of the maximum errors by the compensator (100·(1 − with/without)):", "",
+            _table(["", "measured", "paper", "difference"],
+                   [[_ERR_LABEL[k], _pct(v["measured_percent"]),
+                     f"{v['paper_percent']} %", fmt(v["difference_pp"], 3) + " pp"]
+                    for k, v in red.items()]), ""]
+    for n, r in summary["other_reductions"].items():
+        out += [f"Case `{n}` against the nominal case: max |e_x| "
+                f"{_pct(r['max_abs_ex']['measured_percent'])}, max |e_z| "
+                f"{_pct(r['max_abs_ez']['measured_percent'])}.", ""]
+    out += ["## Figures", ""]
+    captions = {
+        "fig2_states": "x, z, θ against the reference (paper Fig. 2)",
+        "fig3_errors": "tracking errors e_x, e_z (paper Fig. 3)",
+        "fig4_trajectory": "path in the x–z plane (paper Fig. 4)",
+        "fig5_thrusts": "rotor thrusts f1, f2 and Δf = f1 − f2 (paper Fig. 5)",
+        "fig_lyapunov": "V_z, V_x against Theorem 1's envelope and bound; lumped disturbances "
+                        "against ρ1, ρ2",
+    }
+    for f in FIGURES:
+        out += [f"![{captions[f]}]({f}.png)", "", f"*{captions[f]}* ([PDF]({f}.pdf))", ""]
+    out += ["## Sensitivity to the unstated choices", ""]
+    if sens is None:
+        out += ["Not run (--no-sensitivity).", ""]
+    else:
+        st = sens["settings"]
+        out += [f"Each cell: reduction of max |e_x| / max |e_z| in percent (horizon "
+                f"{fmt(st['t_final'])} s, dt {fmt(st['dt'])} s, RK4, {st['dtype']}). μ runs "
+                f"over the fractions {st['mu_fractions']} of the largest value Condition 1 "
+                "allows (2 min|Re λ|); the nominal runs do not depend on P or μ. "
+                "† = a run diverged or failed (|θ| ≥ 1.5 rad, singular law or blow-up), "
+                "‡ = |u1| or |u2| exceeded 50 in either run, **bold** = within "
+                f"±{fmt(st['tolerance_pp'])} pp of both of the paper's numbers. "
+                "V⁻ᵀV⁻¹ does not depend on μ, so its rows repeat.", "",
+                "Starts: " + "; ".join(f"**{k}**: {v}" for k, v in INITIAL_STATE_DOCS.items())
+                + ".", "", sensitivity_markdown(sens), "",
+                f"{sens['n_diverged']} of {sens['n_rows']} combinations diverge; "
+                f"{sens['n_bounds_broken']} break the input bounds (diverged ones included).", "",
+                "**Does any combination reproduce the paper?** " + verdict(sens), ""]
+    out += ["## Baselines (--compare)", "", summary["compare"]["note"] + ".", "",
+            "## Paper audit", "",
+            "Every item of the paper notes, measured: `fasjax reproduce --audit --out docs` "
+            "writes `docs/paper_audit.md` (see that file).", "",
+            "## Timing", "",
+            ", ".join(f"{k}: {v:.1f} s" for k, v in summary["timing_s"].items()), ""]
+    return "\n".join(out)
+
+
+def registered_baselines() -> tuple[str, ...]:
+    """For the report's --compare note (re-exported for the command)."""
+    return baseline_names()
