@@ -12,6 +12,7 @@ import importlib
 import os
 import sys
 from collections.abc import Sequence
+from typing import NoReturn
 
 #: command name -> (module, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
@@ -28,6 +29,13 @@ class UsageError(Exception):
     """A mistake in the user's input: reported in one line, exit status 2."""
 
 
+class _Parser(argparse.ArgumentParser):
+    """An argument parser that reports a user's mistake in one line, exit status 2."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def use_all_cpu_cores() -> None:
     """Give JAX's CPU backend one device per core (must run before JAX initialises)."""
     if "jax" in sys.modules:
@@ -42,7 +50,7 @@ def use_all_cpu_cores() -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="fasjax", description="Robust FAS control of a planar quadrotor, in JAX.")
     parser.add_argument("--version", action="store_true", help="print the version and exit")
     parser.add_argument("--x64", action="store_true", help="simulate in float64")
