@@ -19,6 +19,7 @@ import numpy as np
 from .._config import GAIN_PRESETS, Config, paper_setup
 from .._io import load_gains
 from .._reference import reference_derivatives
+from .._simulate import steps_for
 
 #: the paper's reported reductions of max|e_x| and max|e_z| (Section 5), in percent
 PAPER_REDUCTIONS: dict[str, float] = {"max_abs_ex": 40.9, "max_abs_ez": 53.0}
@@ -141,6 +142,11 @@ class ReproduceSettings:
             raise ValueError(f"dtype must be 'float32' or 'float64', got {self.dtype!r}")
         if self.gains_file is not None and not pathlib.Path(self.gains_file).is_file():
             raise FileNotFoundError(f"gains file {self.gains_file!r} does not exist")
+        n = steps_for(self.t_final, self.dt)
+        if n % self.save_every:
+            raise ValueError(f"save_every = {self.save_every} must divide the number of steps "
+                             f"{n} (t_final / dt)")
+        steps_for(self.sens_t_final, self.dt, name="sensitivity_t_final")
         base_config(self)  # p_method, eq19, Condition 1 for mu: checked by Config
 
     @property
