@@ -116,7 +116,10 @@ def _simulate(settings: ReproduceSettings, cfg: Config, x0s: np.ndarray) -> dict
     with jax.enable_x64(settings.dtype == "float64"):
         out = simulate_batch(cfg, x0s, t_final=settings.sens_t_final, dt=settings.dt,
                              metrics_only=True, diagnostics="basic", dtype=dtype_of(settings))
-    return {k: np.asarray(out.metrics[k], dtype=float).tolist() for k in RUN_METRICS}
+    # non-finite values (t_fail of a run that never failed) as None, as in the JSON cache
+    return {k: [v if math.isfinite(v) else None
+                for v in np.asarray(out.metrics[k], dtype=float).tolist()]
+            for k in RUN_METRICS}
 
 
 def load_cache(path: pathlib.Path, fingerprint: str) -> dict[str, Any]:
