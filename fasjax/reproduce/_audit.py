@@ -124,33 +124,38 @@ def _true_initial_error(cfg: Config, x0: np.ndarray) -> tuple[np.ndarray, np.nda
 def _linear_prediction(K: np.ndarray, e0: np.ndarray, time: np.ndarray) -> np.ndarray:
     """First entry of expm(Phi(K) t) e0: the designed linear error dynamics, at ``time``."""
     Phi = jnp.asarray(companion(jnp.asarray(K)))
-    traj = jax.vmap(lambda t: expm(Phi * t) @ jnp.asarray(e0))(jnp.asarray(time))
+    traj = jax.jit(jax.vmap(lambda t: expm(Phi * t) @ jnp.asarray(e0)))(jnp.asarray(time))
     return np.asarray(traj[:, 0])
 
 
-def audit_eq19(s: AuditSettings) -> dict[str, Any]:
+def eq19_variants(s: AuditSettings) -> list[tuple[str, bool, float]]:
+    """(eq. 19 form, compensator on, dt) of item 2: both forms, with and without the
+    compensator, and with it again at dt/2 (RK4's error falls 16-fold, the law's does not)."""
+    return [(eq19, robust, dt) for eq19 in ("corrected", "printed") for robust in (False, True)
+            for dt in ((s.dt, s.dt / 2) if robust else (s.dt,))]
+
+
+def audit_eq19(s: AuditSettings,
+               variants: list[tuple[str, bool, float]] | None = None) -> dict[str, Any]:
     """Item 2: with d = 0, how far Delta x strays from the designed linear error dynamics."""
     cfg0 = paper_setup(disturbance=paper_disturbance(0.0))
     x0 = initial_state("perturbed", cfg0)
     out: dict[str, Any] = dict(x0=x0.tolist(), t_final=s.t_final, dt=s.dt, runs={})
-    for eq19 in ("corrected", "printed"):
-        for robust in (False, True):
-            cfg = cfg0.replace(eq19=eq19, robust=robust)
-            dts = (s.dt, s.dt / 2) if robust else (s.dt,)
-            for dt in dts:
-                res = simulate(cfg, x0, t_final=s.t_final, dt=dt, save_every=1,
-                               diagnostics="lyapunov", dtype=np.float64)
-                g = design(cfg)
-                ex0, ez0 = _true_initial_error(cfg, x0)
-                lin_x = _linear_prediction(g.x.K, ex0, res.time)
-                lin_z = _linear_prediction(g.z.K, ez0, res.time)
-                key = f"{eq19}/{'robust' if robust else 'nominal'}/dt={dt:g}"
-                out["runs"][key] = dict(
-                    eq19=eq19, robust=robust, dt=dt, failed=res.failed,
-                    max_abs_theta=float(np.max(np.abs(res["theta"]))),
-                    max_dev_x=float(np.max(np.abs(res["e_x"] - lin_x))),
-                    max_dev_z=float(np.max(np.abs(res["e_z"] - lin_z))),
-                    max_abs_ex=float(np.max(np.abs(res["e_x"]))))
+    for eq19, robust, dt in eq19_variants(s) if variants is None else variants:
+        cfg = cfg0.replace(eq19=eq19, robust=robust)
+        res = simulate(cfg, x0, t_final=s.t_final, dt=dt, save_every=1,
+                       diagnostics="basic", dtype=np.float64)
+        g = design(cfg)
+        ex0, ez0 = _true_initial_error(cfg, x0)
+        lin_x = _linear_prediction(g.x.K, ex0, res.time)
+        lin_z = _linear_prediction(g.z.K, ez0, res.time)
+        key = f"{eq19}/{'robust' if robust else 'nominal'}/dt={dt:g}"
+        out["runs"][key] = dict(
+            eq19=eq19, robust=robust, dt=dt, failed=res.failed,
+            max_abs_theta=float(np.max(np.abs(res["theta"]))),
+            max_dev_x=float(np.max(np.abs(res["e_x"] - lin_x))),
+            max_dev_z=float(np.max(np.abs(res["e_z"] - lin_z))),
+            max_abs_ex=float(np.max(np.abs(res["e_x"]))))
     return out
 
 
@@ -163,7 +168,7 @@ def _paper_trajectory(s: AuditSettings) -> tuple[Config, Any]:
 
 def _terms_along(cfg: Config, res: Any) -> Any:
     ctrl = make_controller(cfg)
-    return jax.vmap(ctrl.terms)(jnp.asarray(res.states), jnp.asarray(res.time))
+    return jax.jit(jax.vmap(ctrl.terms))(jnp.asarray(res.states), jnp.asarray(res.time))
 
 
 def audit_denominators(cfg: Config, res: Any) -> dict[str, Any]:
@@ -176,7 +181,7 @@ def audit_denominators(cfg: Config, res: Any) -> dict[str, Any]:
     simple = R1 / c**2
     den_printed = -R1 * tan2 - u1 * c
     coef_printed = -R1 * tan2 + u1 * c
-    d = jax.vmap(lambda t: time_derivatives(lambda x: cfg.disturbance(x), t, 2))(
+    d = jax.jit(jax.vmap(lambda t: time_derivatives(cfg.disturbance, t, 2)))(
         jnp.asarray(res.time))
     d = np.asarray(d)  # (N, 3 channels, 3 orders)
     psi_correct = d[:, 0, 2] + simple * d[:, 2, 0]
@@ -188,7 +193,7 @@ def audit_denominators(cfg: Config, res: Any) -> dict[str, Any]:
         coef_rel_diff_max=float(np.max(np.abs(coef_printed - simple) / np.abs(simple))),
         psi_x_peak_correct=float(np.max(np.abs(psi_correct))),
         psi_x_peak_printed=float(np.max(np.abs(psi_printed))),
-        psi_x_peak_rollout=float(res.metrics["psi_x_max"]))
+        psi_x_peak_rollout=float(res.metrics.get("psi_x_max", math.nan)))
 
 
 def audit_theorem1(cfg: Config, res: Any, runs: dict[str, Any]) -> dict[str, Any]:
@@ -247,12 +252,12 @@ def audit_p_mu(s: AuditSettings, nominal: dict[str, Any]) -> dict[str, Any]:
                             for i in range(len(INITIAL_STATES))] for k in PAPER_REDUCTIONS}
                 rows.append(row)
     stiff_cfg = paper_setup(p_method="eigvec")
-    on_ref = initial_state("on_reference", stiff_cfg)[None]
     stiff = {}
-    for dt in (s.dt, s.stiff_dt):
-        m = _batch(stiff_cfg, s, on_ref, t_final=s.stiff_t_final, dt=dt)
-        stiff[f"dt={dt:g}"] = dict(dt=dt, failed=bool(m["failed"][0]),
-                                   max_abs_ex=m["max_abs_ex"][0], peak_u2=m["peak_u2"][0],
+    for dt, t_final in ((s.dt, s.t_final), (s.stiff_dt, s.stiff_t_final)):
+        m = _batch(stiff_cfg, s, t_final=t_final, dt=dt)
+        i = INITIAL_STATES.index("on_reference")
+        stiff[f"dt={dt:g}"] = dict(dt=dt, t_final=t_final, failed=bool(m["failed"][i]),
+                                   max_abs_ex=m["max_abs_ex"][i], peak_u2=m["peak_u2"][i],
                                    **_spectrum(stiff_cfg, dt))
     return dict(rows=rows, starts=list(INITIAL_STATES), rk4_real_limit=RK4_REAL_LIMIT,
                 eigvec_printed_small_steps=stiff, stiff_t_final=s.stiff_t_final)

@@ -167,7 +167,8 @@ def _item7(it: dict[str, Any]) -> list[str]:
                      "yes" if r["rk4_stable_predicted"] else "**no**", cell])
     st = it["eigvec_printed_small_steps"]
     first, last = list(st.values())[0], list(st.values())[-1]
-    lines = [f"dt = {fmt(v['dt'])} s: |λ|dt = {fmt(v['lambda_dt'], 3)}, "
+    lines = [f"dt = {fmt(v['dt'])} s over {fmt(v['t_final'])} s: |λ|dt = "
+             f"{fmt(v['lambda_dt'], 3)}, "
              f"{'fails' if v['failed'] else 'runs'}" +
              ("" if v["failed"] else f" (max \\|e_x\\| {fmt(v['max_abs_ex'])} m)")
              for v in st.values()]
@@ -178,8 +179,8 @@ def _item7(it: dict[str, Any]) -> list[str]:
             "gains with Lyapunov P, the reductions of max \\|e_x\\| / max \\|e_z\\| per start:",
             "", _table(["gains", "P", "μ", "K_x", "K_z", "max \\|λ\\| [1/s]", "\\|λ\\|dt",
                         "RK4 stable", "reductions (x / z)"], rows), "",
-            "V⁻ᵀV⁻¹ with the printed gains at two steps (on-reference start, "
-            f"{fmt(it['stiff_t_final'])} s): " + "; ".join(lines) + "."
+            "V⁻ᵀV⁻¹ with the printed gains at two steps (on-reference start): "
+            + "; ".join(lines) + "."
             + (" The divergence at the audit step is RK4's (stiffness), not the closed "
                "loop's." if first["failed"] and not last["failed"] else ""), ""]
 

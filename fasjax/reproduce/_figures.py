@@ -36,7 +36,8 @@ def style(case: Case, index: int) -> dict[str, Any]:
 def reference_attitude(case: Case) -> np.ndarray:
     """theta*(t) (rad) implied by the reference: atan2(x*'', g + z*'') at the sample times."""
     with jax.enable_x64(True):
-        r = np.asarray(jax.vmap(lambda t: reference_derivatives(case.cfg.reference, t))(
+        r = np.asarray(jax.jit(jax.vmap(
+            lambda t: reference_derivatives(case.cfg.reference, t)))(
             np.asarray(case.result.time, np.float64)))
     return np.arctan2(r[:, 0, 2], case.cfg.gravity + r[:, 1, 2])
 
