@@ -7,14 +7,18 @@ Data flow: :class:`ReproduceSettings` (every unstated choice) -> :func:`run_case
 ``paper-notes.md`` is :func:`run_audit` / :func:`render_audit`.
 """
 
+from ._audit import AuditSettings, run_audit
+from ._audit_report import render_audit
 from ._cases import CASE_METRICS, PAPER_CASES, Case, baseline_names, run_cases
 from ._figures import FIGURES, figure_arrays, make_figures, save_figures
 from ._pipeline import check_writable, reproduce
-from ._report import build_summary, render_report
+from ._report import build_summary, render_report, sensitivity_markdown, verdict
 from ._schema import SUMMARY_FORMAT, SUMMARY_SCHEMA, schema_text
 from ._sensitivity import mu_limit, run_sensitivity
 from ._settings import (
+    INITIAL_STATE_DOCS,
     INITIAL_STATES,
+    JUSTIFICATIONS,
     PAPER_REDUCTIONS,
     ReproduceSettings,
     base_config,
@@ -24,9 +28,10 @@ from ._settings import (
 )
 
 __all__ = [
-    "CASE_METRICS", "PAPER_CASES", "Case", "baseline_names", "run_cases", "FIGURES",
-    "figure_arrays", "make_figures", "save_figures", "check_writable", "reproduce",
-    "build_summary", "render_report", "SUMMARY_FORMAT", "SUMMARY_SCHEMA", "schema_text",
-    "mu_limit", "run_sensitivity", "INITIAL_STATES", "PAPER_REDUCTIONS", "ReproduceSettings",
-    "base_config", "chosen_x0", "initial_state", "reference_state",
+    "AuditSettings", "run_audit", "render_audit", "CASE_METRICS", "PAPER_CASES", "Case",
+    "baseline_names", "run_cases", "FIGURES", "figure_arrays", "make_figures", "save_figures",
+    "check_writable", "reproduce", "build_summary", "render_report", "sensitivity_markdown",
+    "verdict", "SUMMARY_FORMAT", "SUMMARY_SCHEMA", "schema_text", "mu_limit", "run_sensitivity",
+    "INITIAL_STATE_DOCS", "INITIAL_STATES", "JUSTIFICATIONS", "PAPER_REDUCTIONS",
+    "ReproduceSettings", "base_config", "chosen_x0", "initial_state", "reference_state",
 ]
