@@ -7,6 +7,7 @@ following ``SUMMARY_SCHEMA``) -> :func:`render_report` (Markdown from the summar
 from __future__ import annotations
 
 import math
+import re
 from collections.abc import Sequence
 from typing import Any
 
@@ -128,9 +129,15 @@ def _pct(v: float | None) -> str:
     return "—" if v is None else f"{v:.1f} %"
 
 
+def _cell_text(text: str) -> str:
+    """A table cell: every '|' not yet escaped is escaped."""
+    return re.sub(r"(?<!\\)\|", r"\\|", str(text))
+
+
 def _table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
-    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    lines += ["| " + " | ".join(r) + " |" for r in rows]
+    lines = ["| " + " | ".join(_cell_text(h) for h in header) + " |",
+             "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(_cell_text(c) for c in r) + " |" for r in rows]
     return "\n".join(lines)
 
 
@@ -192,6 +199,27 @@ def sensitivity_markdown(sens: dict[str, Any]) -> str:
     return _table(header, lines)
 
 
+def ranges_markdown(sens: dict[str, Any]) -> str:
+    """Per start: the range of both reductions over the combinations that did not diverge."""
+    by: dict[str, list[dict[str, Any]]] = {}
+    for r in sens["rows"]:
+        start = "random (all)" if r["initial_state"].startswith("random_") else \
+            r["initial_state"]
+        by.setdefault(start, []).append(r)
+    rows = []
+    for start, rs in by.items():
+        ok = [r for r in rs if not r["diverged"]]
+        if not ok:
+            rows.append([start, "all diverged", "", f"{len(rs)} / {len(rs)}"])
+            continue
+        ex = [r["reduction_ex_percent"] for r in ok]
+        ez = [r["reduction_ez_percent"] for r in ok]
+        rows.append([start, f"{min(ex):.1f} … {max(ex):.1f}", f"{min(ez):.1f} … {max(ez):.1f}",
+                     f"{len(rs) - len(ok)} / {len(rs)}"])
+    return _table(["start", "reduction of max \\|e_x\\| [%]", "reduction of max \\|e_z\\| [%]",
+                   "diverged"], rows)
+
+
 def verdict(sens: dict[str, Any]) -> str:
     """A plain sentence: does any combination reproduce 40.9 % / 53.0 %, and which."""
     tol = sens["settings"]["tolerance_pp"]
@@ -230,10 +258,12 @@ def render_report(summary: dict[str, Any]) -> str:
             f"the sensitivity table ({sens['n_rows']} combinations, horizon "
             f"{fmt(sens['settings']['t_final'])} s"
             f"{', --full' if sens['settings']['full'] else ''})")
+    default_note = ("" if sens is None or sens["settings"]["full"] else
+                    " (`--full` adds 11 μ values, eq. 19 as printed and 16 random starts)")
     out += [f"The paper's scenario (m = {fmt(s['mass'])} kg, J = {fmt(s['inertia'])} kg·m², "
             f"g = {fmt(s['gravity'])} m/s², d1 = d2 = d3 = 0.02 sin(πt), x* = sin t, "
             f"z* = cos t, ε = {fmt(s['epsilon'])}, ρ = {s['rho']}) over {fmt(s['t_final'])} s "
-            f"with and without the robust compensator, then {srun}.", "",
+            f"with and without the robust compensator, then {srun}{default_note}.", "",
             "## Settings (the paper states none of the starred ones)", "",
             _table(["setting", "value", "why"], [
                 ["initial state *", f"{s['initial_state']['name']}: "
@@ -294,9 +324,12 @@ def render_report(summary: dict[str, Any]) -> str:
                 f"±{fmt(st['tolerance_pp'])} pp of both of the paper's numbers. "
                 "V⁻ᵀV⁻¹ does not depend on μ, so its rows repeat.", "",
                 "Starts: " + "; ".join(f"**{k}**: {v}" for k, v in INITIAL_STATE_DOCS.items())
+                + (f"; **random**: {st['random_starts']}" if st.get("random_starts") else "")
                 + ".", "", sensitivity_markdown(sens), "",
                 f"{sens['n_diverged']} of {sens['n_rows']} combinations diverge; "
                 f"{sens['n_bounds_broken']} break the input bounds (diverged ones included).", "",
+                "Range of the reductions over the combinations that did not diverge:", "",
+                ranges_markdown(sens), "",
                 "**Does any combination reproduce the paper?** " + verdict(sens), ""]
     out += ["## Baselines (--compare)", "", summary["compare"]["note"] + ".", "",
             "## Paper audit", "",

@@ -153,8 +153,13 @@ def run_sensitivity(settings: ReproduceSettings, cache_path: str | pathlib.Path 
         if path is not None:
             atomic_write_json(path, {"format": CACHE_FORMAT, "fingerprint": fingerprint,
                                      "runs": done})
-    names = {g: start_states(settings, cfg)[0] for g, cfg in gain_sets(settings).items()}
-    return tabulate(settings, [done[_key(r)] for r in plan], names)
+    sets = gain_sets(settings)
+    names = {g: start_states(settings, cfg)[0] for g, cfg in sets.items()}
+    table = tabulate(settings, [done[_key(r)] for r in plan], names)
+    first, x0s = start_states(settings, next(iter(sets.values())))
+    table["settings"]["initial_state_values"] = {n: x.tolist() for n, x in zip(first, x0s,
+                                                                               strict=True)}
+    return table
 
 
 def _nan_if_failed(value: float, failed: bool) -> float:
@@ -200,7 +205,10 @@ def tabulate(settings: ReproduceSettings, runs: list[dict[str, Any]],
                       p_methods=list(P_METHODS), lyapunov_q=settings.lyapunov_q,
                       gain_sets=list(names), eq19=sorted({r["eq19"] for r in rows}),
                       initial_states=sorted({s for v in names.values() for s in v}),
-                      tolerance_pp=tol, full=settings.full),
+                      tolerance_pp=tol, full=settings.full,
+                      random_starts=(f"{N_RANDOM_STARTS} starts on_reference + "
+                                     f"{RANDOM_SCALE} * N(0, 1) per entry, "
+                                     "jax.random.PRNGKey(0)") if settings.full else None),
         rows=rows, n_rows=len(rows), n_diverged=sum(r["diverged"] for r in rows),
         n_bounds_broken=sum(r["bounds_broken"] for r in rows),
         reproduces_paper=bool(matches), matches=matches, closest=closest)
