@@ -91,7 +91,7 @@ def reproduce(settings: ReproduceSettings, out: str | os.PathLike, *,
     sensitivity.json, which also lets an interrupted run resume (``fresh`` ignores it).
     """
     path = check_writable(out)
-    stages = Stages(5 if settings.sensitivity else 4, quiet)
+    stages = Stages(4 if settings.sensitivity else 3, quiet)
     stages("simulating Section 5 with and without the compensator")
     cases = run_cases(settings, stages.say)
     stages("drawing the figures")
