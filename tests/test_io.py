@@ -37,5 +37,8 @@ def test_atomic_write_leaves_no_temporary_and_replaces_whole(tmp_path):
     with np.load(path, allow_pickle=False) as z:
         np.testing.assert_array_equal(z["x"], np.arange(5))
     assert os.listdir(tmp_path) == ["a.npz"]
+    mask = os.umask(0)
+    os.umask(mask)
+    assert os.stat(path).st_mode & 0o777 == 0o666 & ~mask  # as a plain open() would make it
     fj.atomic_write_json(tmp_path / "b.json", {"v": float("inf"), "w": np.float32(2.0)})
     assert json.loads((tmp_path / "b.json").read_text()) == {"v": "inf", "w": 2.0}
