@@ -1,16 +1,17 @@
-"""Extended state observers (ESOs) with the bandwidth parametrisation, and their checks.
+"""Linear extended state observers (ESOs) with the bandwidth parametrisation.
 
-A third-order ESO for a signal ``y`` with ``y'' = b(t) + sigma(t)`` (``b`` known, ``sigma``
-unknown, the "extended" state) carries ``(y_hat, y_hat', sigma_hat)``:
+An ESO of order n for a signal ``y`` whose (n-1)-th derivative is ``b(t) + sigma(t)`` (``b``
+known, ``sigma`` unknown: the "extended" state, the lumped disturbance) carries the estimates
+``(y, y', ..., y^(n-2), sigma)`` and runs
 
-    y_hat'     = y_hat' + l1 (y - y_hat)
-    y_hat''    = b + sigma_hat + l2 (y - y_hat)
-    sigma_hat' = l3 (y - y_hat)
+    est_i'     = est_{i+1} + l_{i+1} (y - est_0)          (i = 0 .. n-3)
+    est_{n-2}' = b + est_{n-1} + l_{n-1} (y - est_0)
+    est_{n-1}' = l_n (y - est_0)
 
-With ``b = 0`` the same chain is a tracking differentiator: ``(s, s', s'')`` of a measured
-signal ``s`` whose third derivative is unknown. The gains put the three observer poles at
-``-omega`` (Gao's bandwidth parametrisation): ``(s + omega)^3``, i.e.
-``l = (3 omega, 3 omega^2, omega^3)``; ``omega`` is the observer bandwidth in rad/s.
+With ``b = 0`` the same chain is a tracking differentiator: ``(s, s', ..., s^(n-1))`` of a
+measured signal ``s`` whose n-th derivative is unknown. The gains put every observer pole at
+``-omega`` (Gao's bandwidth parametrisation, ``(s + omega)^n``): ``l_i = C(n, i) omega^i``;
+``omega`` is the observer bandwidth in rad/s.
 """
 
 from __future__ import annotations
@@ -33,27 +34,26 @@ def check_bandwidth(name: str, value: Any) -> float:
     return v
 
 
-def bandwidth_gains(bandwidth: float, order: int = 3) -> np.ndarray:
+def bandwidth_gains(bandwidth: float, order: int) -> np.ndarray:
     """ESO gains ``l_i = C(order, i) omega^i`` (i = 1..order): every pole at ``-omega``."""
     omega = check_bandwidth("bandwidth", bandwidth)
+    if not isinstance(order, int) or order < 1:
+        raise ValueError(f"order must be a positive integer, got {order!r}")
     return np.array([math.comb(order, i) * omega**i for i in range(1, order + 1)])
 
 
-def eso3(estimate: Array, measurement: Array, drift: Array | float, gains: Array) -> Array:
-    """Time derivative of a third-order ESO's state (see the module docstring).
+def eso(estimate: Array, measurement: Array, drift: Array | float, gains: Array) -> Array:
+    """Time derivative of an ESO's state (see the module docstring).
 
     Args:
-        estimate: (3,) ``(y_hat, y_hat', sigma_hat)`` in the signal's units and their rates.
+        estimate: (n,) the estimates ``(y, ..., y^(n-2), sigma)``.
         measurement: the measured signal ``y``.
-        drift: the known part ``b`` of ``y''`` (0 for a tracking differentiator).
-        gains: (3,) ``(l1, l2, l3)`` from :func:`bandwidth_gains`.
+        drift: the known part ``b`` of ``y^(n-1)`` (0 for a tracking differentiator).
+        gains: (n,) ``(l_1, ..., l_n)`` from :func:`bandwidth_gains`.
     """
+    n = estimate.shape[0]
     err = measurement - estimate[0]
-    return jnp.stack([estimate[1] + gains[0] * err,
-                      drift + estimate[2] + gains[1] * err,
-                      gains[2] * err])
-
-
-def eso3_rate_of_extended_state(estimate: Array, measurement: Array, gains: Array) -> Array:
-    """``sigma_hat'`` = ``l3 (y - y_hat)``: the observer's own estimate of sigma's rate."""
-    return gains[2] * (measurement - estimate[0])
+    rates = [estimate[i + 1] + gains[i] * err for i in range(n - 1)]
+    rates[n - 2] = rates[n - 2] + drift
+    rates.append(gains[n - 1] * err)
+    return jnp.stack(rates)
