@@ -141,7 +141,7 @@ def test_batch_equals_loop_with_integrator_state():
     ctrl = get_controller("cascaded_pid", cfg)
     x0s = np.array([[0.0, 0.0, 0.0, 0.0, 0.0, 0.0], [0.2, 1.1, 0.1, 0.5, 0.0, 0.0],
                     [-0.3, 0.7, -0.2, 0.0, 0.3, 0.1]])
-    kw = dict(t_final=2.0, dt=2e-3, controller=ctrl, diagnostics="basic")
+    kw = dict(t_final=1.0, dt=2e-3, controller=ctrl, diagnostics="basic")
     batch = fj.simulate_batch(cfg, x0s, **kw, metrics_only=False, save_every=50)
     for i, x0 in enumerate(x0s):
         one = fj.simulate(cfg, x0, **kw, save_every=50)

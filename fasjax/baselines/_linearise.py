@@ -51,6 +51,31 @@ class HoverLinearisation(NamedTuple):
     residual: float
 
 
+@jax.jit
+def _jacobians(ctrl: Any, c0: Any, gravity: Any) -> tuple:
+    """Equilibrium residual and the Jacobians at hover, as one compiled program (cached per
+    controller structure), in the dtype of the (float64) inputs."""
+    dtype = gravity.dtype
+    flat_c, unravel = ravel_pytree(c0)
+    flat_c = flat_c.astype(dtype)
+    ref = jnp.zeros((2, 5), dtype)
+    t0 = jnp.zeros((), dtype)
+    s0 = jnp.zeros(6, dtype)
+
+    def control(s: Any, cf: Any) -> tuple[Any, Any]:
+        out = ctrl.step(unravel(cf), s, t0, ref)
+        return out.u, ravel_pytree(out.dstate)[0].astype(dtype)
+
+    def plant(s: Any, u: Any) -> Any:
+        return plant_rhs(s, u, jnp.zeros(3, dtype), gravity)
+
+    u0, dc0 = control(s0, flat_c)
+    residual = jnp.max(jnp.abs(jnp.concatenate([plant(s0, u0), dc0])))
+    A, B = jax.jacfwd(plant, argnums=(0, 1))(s0, u0)
+    (K_s, K_c), (G_s, G_c) = jax.jacfwd(control, argnums=(0, 1))(s0, flat_c)
+    return residual, A, B, K_s, K_c, G_s, G_c
+
+
 def linearise_at_hover(controller: Any, gravity: float, hover_cstate: Any) -> HoverLinearisation:
     """Linearise plant (eq. 2, d = 0) + ``controller`` about hover at the origin.
 
@@ -59,30 +84,12 @@ def linearise_at_hover(controller: Any, gravity: float, hover_cstate: Any) -> Ho
     with jax.enable_x64(True):
         ctrl = cast_tree(controller, np.float64)
         c0 = cast_tree(hover_cstate, np.float64)
-        flat_c, unravel = ravel_pytree(c0)
-        n_c = int(flat_c.shape[0])
-        ref = jnp.zeros((2, 5), jnp.float64)
-        t0 = jnp.zeros((), jnp.float64)
-        g = jnp.asarray(gravity, jnp.float64)
-
-        def control(s: Any, cf: Any) -> tuple[Any, Any]:
-            out = ctrl.step(unravel(cf), s, t0, ref)
-            return out.u, ravel_pytree(out.dstate)[0] if n_c else jnp.zeros(0, jnp.float64)
-
-        def plant(s: Any, u: Any) -> Any:
-            return plant_rhs(s, u, jnp.zeros(3, jnp.float64), g)
-
-        s0 = jnp.zeros(6, jnp.float64)
-        cf0 = jnp.asarray(flat_c, jnp.float64)
-        u0, dc0 = control(s0, cf0)
-        residual = float(jnp.max(jnp.abs(jnp.concatenate([plant(s0, u0), dc0]))))
-        A, B = (np.asarray(m) for m in jax.jacfwd(plant, argnums=(0, 1))(s0, u0))
-        (K_s, K_c), (G_s, G_c) = jax.jacfwd(control, argnums=(0, 1))(s0, cf0)
-        K_s, K_c, G_s, G_c = (np.asarray(m).reshape(shape) for m, shape in
-                              ((K_s, (2, 6)), (K_c, (2, n_c)), (G_s, (n_c, 6)),
-                               (G_c, (n_c, n_c))))
+        n_c = int(ravel_pytree(c0)[0].shape[0])
+        out = _jacobians(ctrl, c0, jnp.asarray(gravity, jnp.float64))
+        residual, A, B, K_s, K_c, G_s, G_c = (np.asarray(m) for m in out)
+    K_c, G_s, G_c = K_c.reshape(2, n_c), G_s.reshape(n_c, 6), G_c.reshape(n_c, n_c)
     closed = np.block([[A + B @ K_s, B @ K_c], [G_s, G_c]])
-    return HoverLinearisation(A, B, K_s, K_c, G_s, G_c, closed, residual)
+    return HoverLinearisation(A, B, K_s, K_c, G_s, G_c, closed, float(residual))
 
 
 def sampled_closed_loop(lin: HoverLinearisation, period: float) -> np.ndarray:
