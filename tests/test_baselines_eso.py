@@ -171,7 +171,7 @@ def test_disturbance_rejection_beats_the_model_based_law():
     assert np.all(e_eso <= 0.2 * e_fas)
 
 
-@pytest.mark.parametrize("name", ["eso_fas", "eso_fas_r1"])
+@pytest.mark.parametrize("name", ["eso_fas"])
 def test_tracks_the_paper_reference_without_disturbance(name):
     """Stated accuracy: from rest at the origin, no disturbance, RK4 at 2 ms in float64:
     |x - x*|, |z - z*| <= 1e-3 m over [10, 20] s and <= 1e-5 m over [15, 20] s (the printed

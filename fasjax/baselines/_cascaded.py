@@ -6,8 +6,11 @@ Outer loop (position, PD or PID per axis), with ``e = reference - measured``:
     b   = g + z*'' + kp_z e_z + kd_z e_z' + ki_z int e_z      (desired vertical specific force)
 
 The thrust points along the desired specific force ``(a_x, b)``: the pitch demand is
-``theta_d = atan2(a_x, b)`` and the thrust ``u1 = |(a_x, b)|`` ("norm") or
-``u1 = b / cos(theta)`` ("vertical", which keeps z exactly on its PID dynamics as eq. 6 does).
+``theta_d = atan(a_x / b)`` (|theta_d| < pi/2) and the thrust ``u1 = sign(b) |(a_x, b)|``
+("norm") or ``u1 = b / cos(theta)`` ("vertical", which keeps z exactly on its PID dynamics as
+eq. 6 does); where ``b < 0`` the thrust reverses, as the FAS law's ``u1 = R1/cos(theta)`` does
+for ``R1 < 0`` (the plant model allows it; ``min_thrust`` reports it), rather than the vehicle
+flipping over. The demand is singular where ``b = 0`` (the FAS law's ``R1 = 0``).
 Inner loop (attitude PD):
 
     u2 = [theta_d''] + kp_t (theta_d - theta) + kd_t (theta_d' - theta')
@@ -56,7 +59,7 @@ class CascadedGains:
         kp_z, kd_z, ki_z: outer z loop, same units.
         kp_theta, kd_theta: inner pitch loop: 1/s^2, 1/s.
         integral: carry the integrals of e_x, e_z (PID); False is PD (ki must then be 0).
-        thrust: "norm" (u1 = |(a_x, b)|) or "vertical" (u1 = b / cos theta).
+        thrust: "norm" (u1 = sign(b) |(a_x, b)|) or "vertical" (u1 = b / cos theta).
         feedforward: add theta_d'' to u2 (model-based, like the FAS law's derivatives).
     """
 
@@ -166,7 +169,7 @@ class CascadedController:
         gravity: nominal g (m/s^2). reference: the reference (used by ``init`` only).
         integral, thrust, feedforward: see :class:`CascadedGains`.
         cos_min: "vertical" thrust is singular for cos(theta) <= cos_min.
-        a_min: |(a_x, b)| (m/s^2) below which the pitch demand is undefined.
+        a_min: |b| (m/s^2) below which the pitch demand is singular.
     """
 
     kx: Array
@@ -199,11 +202,13 @@ class CascadedController:
         ix, iz = (cstate[0], cstate[1]) if self.integral else (0.0, 0.0)
         ax = xr[2] + kpx * ex + kdx * exd + kix * ix
         b = g + zr[2] + kpz * ez + kdz * ezd + kiz * iz
-        norm = jnp.sqrt(ax * ax + b * b)
-        ok = norm > self.a_min
-        norm_s = jnp.where(ok, norm, 1.0)
+        # the thrust axis is +-(a_x, b) with |theta_d| < pi/2: for b < 0 the thrust reverses
+        # (as the FAS law's u1 = R1/cos does for R1 < 0) instead of the vehicle flipping over
+        sgn = jnp.where(b >= 0.0, 1.0, -1.0)
+        ok = jnp.abs(b) > self.a_min
+        norm_s = jnp.where(ok, jnp.sqrt(ax * ax + b * b), 1.0)
         if self.thrust == "norm":
-            u1 = norm
+            u1 = sgn * norm_s
             cos_s = cos_t
         else:
             ok_cos = cos_t > self.cos_min
@@ -217,7 +222,7 @@ class CascadedController:
         b1 = zr[3] + kpz * ezd + kdz * ezdd + kiz * ez
         if self.feedforward:
             if self.thrust == "norm":
-                u1d = (ax * ax1 + b * b1) / norm_s
+                u1d = sgn * (ax * ax1 + b * b1) / norm_s
             else:
                 u1d = u1_dot_eq14(b, b1, sin_t, cos_s, thd)
             exddd = xr[3] - x_dddot_eq11(u1, u1d, sin_t, cos_s, thd)
@@ -226,10 +231,9 @@ class CascadedController:
             b2 = zr[4] + kpz * ezdd + kdz * ezddd + kiz * ezd
         else:
             ax2 = b2 = jnp.zeros_like(ax)
-        ax_s = jnp.where(ok, ax, 0.0)
-        b_s = jnp.where(ok, b, 1.0)
-        th_d = jnp.arctan2(ax_s, b_s)
-        th_d1, th_d2 = atan2_derivatives(ax_s, b_s, ax1, b1, ax2, b2)
+        N, D = jnp.where(ok, sgn * ax, 0.0), jnp.where(ok, sgn * b, 1.0)
+        th_d = jnp.arctan2(N, D)
+        th_d1, th_d2 = atan2_derivatives(N, D, sgn * ax1, sgn * b1, sgn * ax2, sgn * b2)
         u2 = kpt * (th_d - th) + kdt * (th_d1 - thd)
         if self.feedforward:
             u2 = u2 + th_d2
