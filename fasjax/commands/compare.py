@@ -55,7 +55,10 @@ def _settings(args: argparse.Namespace, controllers: list[str]) -> dict[str, Any
     fj.steps_for(args.t_final, args.dt, name="--t-final")
     fj.steps_for(args.batch_t_final, args.dt, name="--batch-t-final")
     dtype = "float64" if jax.config.jax_enable_x64 else "float32"
-    return {"command": "fasjax " + " ".join(sys.argv[1:]) if sys.argv[1:] else "fasjax compare",
+    command = (f"fasjax compare --out {args.out} --controllers {','.join(controllers)} "
+               f"--gains {args.gains} --t-final {args.t_final:g} --dt {args.dt:g} --batch "
+               f"{args.batch} --batch-t-final {args.batch_t_final:g} --seed {args.seed}")
+    return {"command": command,
             "version": fj.__version__, "gains": args.gains, "t_final": float(args.t_final),
             "dt": float(args.dt), "dtype": dtype, "controllers": controllers,
             "batch": {"n": int(args.batch), "seed": int(args.seed),
