@@ -101,3 +101,7 @@ __all__ = [
     "rollout", "simulate", "simulate_batch", "steps_for", "atomic_write_json",
     "atomic_write_npz", "atomic_write_text", "load_gains", "save_gains",
 ]
+
+from . import baselines, controllers  # noqa: E402  (they build on the names above)
+
+__all__ += ["baselines", "controllers"]
