@@ -94,6 +94,8 @@ class Options(NamedTuple):
         diagnostics: "basic" (errors, inputs, thrusts, failures, V_z), "lyapunov" (adds V_x
             on true derivatives and Assumption 2's x-channel term) or "full" (adds phi_x).
         block: trajectories per block (``lax.map`` over blocks).
+        remat: wrap each chunk of steps in ``jax.checkpoint``, so that reverse-mode
+            gradients store one carry per chunk instead of every step's residuals.
     """
 
     n_steps: int
@@ -102,6 +104,7 @@ class Options(NamedTuple):
     saturate: bool = False
     diagnostics: str = "lyapunov"
     block: int = 256
+    remat: bool = False
 
 
 def chunk_length(opts: Options) -> int:
@@ -401,7 +404,8 @@ def rollout_block(shared: Shared, scen: Scenario, ref_table: Array,
         return (c, a), saved
 
     steps = jnp.arange(opts.n_steps, dtype=jnp.int32).reshape(n_chunks, L)
-    (carry, acc), saved = jax.lax.scan(chunk_body, (carry, acc), steps)
+    body = jax.checkpoint(chunk_body) if opts.remat else chunk_body
+    (carry, acc), saved = jax.lax.scan(body, (carry, acc), steps)
     last = jax.vmap(lambda sc, c: _final_record(shared, sc, c, ref_table, opts),
                     in_axes=(0, -1), out_axes=-1)(scen, carry)
     last = jax.tree_util.tree_map(lambda a: a[None], last)
