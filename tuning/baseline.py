@@ -1,0 +1,132 @@
+"""Derivative-free baselines at the same rollout budget as the gradient run.
+
+Both search the same unconstrained theta with the same loss on the same training batch,
+using forward rollouts only (one evaluation = one rollout of the batch):
+
+* ``random_search``: a (1+1) evolution strategy in numpy (Gaussian steps around the best
+  point so far, step size adapted by the 1/5 success rule);
+* ``cma``: CMA-ES from the optional ``cma`` package (``pip install cma``).
+
+Resumable without pickling: both algorithms are deterministic given their seed and the
+sequence of loss values, so the cache holds only the values evaluated so far; a restarted
+run replays them (no rollout) and continues.
+"""
+
+from __future__ import annotations
+
+import math
+import pathlib
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+import fasjax as fj
+
+from . import checkpoint as ckpt
+
+#: loss given to a candidate whose gains the core rejects (never happens by construction
+#: except for an ill-conditioned V) or whose loss is not finite
+INFEASIBLE = 1e6
+
+
+class CachedLoss:
+    """``f(theta)`` with every value appended to an atomic cache file (replayed on resume)."""
+
+    def __init__(self, value: Callable[[np.ndarray], float],
+                 check: Callable[[np.ndarray], Any], path: pathlib.Path, spec_hash: str,
+                 every: int) -> None:
+        self.value, self.check, self.path, self.hash, self.every = (value, check, path,
+                                                                    spec_hash, every)
+        self.values: list[float] = []
+        self.calls = 0
+        if path.exists():
+            ckpt.check_hash(path, spec_hash)
+            with np.load(path, allow_pickle=False) as z:
+                self.values = [float(v) for v in z["values"]]
+        self.replayed = len(self.values)
+
+    def __call__(self, theta: np.ndarray) -> float:
+        i = self.calls
+        self.calls += 1
+        if i < len(self.values):
+            return self.values[i]
+        try:
+            self.check(theta)
+            v = float(self.value(theta))
+            v = v if math.isfinite(v) else INFEASIBLE
+        except ValueError:
+            v = INFEASIBLE
+        self.values.append(v)
+        if len(self.values) % self.every == 0:
+            self.flush()
+        return v
+
+    def flush(self) -> None:
+        fj.atomic_write_npz(self.path, {"spec_hash": np.asarray(self.hash),
+                                        "values": np.asarray(self.values, np.float64)})
+
+
+def random_search(f: Callable[[np.ndarray], float], theta0: np.ndarray, n_evals: int,
+                  sigma: float, seed: int) -> tuple[np.ndarray, list[float]]:
+    """(1+1)-ES: returns (best theta, loss of every evaluation in order)."""
+    rng = np.random.default_rng(seed)
+    best = np.asarray(theta0, np.float64).copy()
+    best_f = f(best)
+    trace = [best_f]
+    s = sigma
+    while len(trace) < n_evals:
+        cand = best + s * rng.standard_normal(best.shape)
+        fc = f(cand)
+        trace.append(fc)
+        if fc < best_f:
+            best, best_f = cand, fc
+            s *= math.exp(0.8)
+        else:
+            s *= math.exp(-0.2)
+    return best, trace
+
+
+def cma_es(f: Callable[[np.ndarray], float], theta0: np.ndarray, n_evals: int, sigma: float,
+           seed: int) -> tuple[np.ndarray, list[float]]:
+    """CMA-ES (``cma`` package): returns (best theta, loss of every evaluation in order)."""
+    try:
+        import cma
+    except ModuleNotFoundError:
+        raise ValueError("[baseline] method 'cma' needs the optional package cma (pip install "
+                         "cma); use methods = [\"random_search\"] without it") from None
+    es = cma.CMAEvolutionStrategy(np.asarray(theta0, np.float64), sigma,
+                                  {"seed": seed + 1, "verbose": -9, "maxfevals": n_evals})
+    trace: list[float] = []
+    best, best_f = np.asarray(theta0, np.float64).copy(), math.inf
+    while len(trace) < n_evals:
+        xs = es.ask()
+        xs = xs[: n_evals - len(trace)]
+        fs = [f(np.asarray(x)) for x in xs]
+        trace.extend(fs)
+        for x, v in zip(xs, fs, strict=True):
+            if v < best_f:
+                best, best_f = np.asarray(x).copy(), v
+        if len(xs) == es.popsize:
+            es.tell(xs, fs)
+        else:
+            break
+    return best, trace
+
+
+METHODS: dict[str, Callable[..., tuple[np.ndarray, list[float]]]] = {
+    "random_search": random_search, "cma": cma_es}
+
+
+def run_baseline(method: str, value: Callable[[np.ndarray], float],
+                 check: Callable[[np.ndarray], Any], theta0: np.ndarray, n_evals: int,
+                 sigma: float, seed: int, out_dir: pathlib.Path, spec_hash: str,
+                 every: int = 10) -> tuple[np.ndarray, list[float], int]:
+    """Run ``method`` with a resumable cache ``baseline_<method>.npz``; returns (best theta,
+    trace of losses, number of evaluations replayed from the cache)."""
+    if method not in METHODS:
+        raise ValueError(f"unknown baseline method {method!r}; known: {', '.join(METHODS)}")
+    f = CachedLoss(value, check, out_dir / f"baseline_{method}.npz", spec_hash, every)
+    best, trace = METHODS[method](f, theta0, n_evals, sigma, seed)
+    f.flush()
+    return best, trace, f.replayed

@@ -1,0 +1,126 @@
+"""Checkpoints of a tuning run: optimiser state, parameters and history in one atomic ``.npz``.
+
+The optax state is a pytree of arrays. Its leaves are saved in order (``opt_000``, ...); the
+structure is not saved but rebuilt from the spec (``optimizer.init(theta0)``), and the saved
+leaves are checked against it (count, shapes, dtypes) before they are put back. Each file
+holds the hash of the spec that wrote it; a checkpoint from another spec is refused.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import pathlib
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+import fasjax as fj
+
+FORMAT = "fasjax-tune-checkpoint/1"
+
+
+@dataclasses.dataclass
+class TrainState:
+    """Everything the training loop needs to continue exactly where it stopped.
+
+    Attributes:
+        iteration: the next iteration to run.
+        theta: current parameters. opt_state: the optax state at theta.
+        trust: factor on the optimiser's step (halved after a rejected step).
+        rejections: consecutive rejected steps. accepted: accepted steps so far.
+        best_theta, best_loss, best_iteration: the best iterate seen.
+        improved_at: iteration of the last improvement by more than rel_tol (convergence).
+        stop_reason: "" while running, else why the run stopped.
+        history: column name -> list of floats, one entry per iteration run.
+    """
+
+    iteration: int
+    theta: np.ndarray
+    opt_state: Any
+    trust: float = 1.0
+    rejections: int = 0
+    accepted: int = 0
+    best_theta: np.ndarray | None = None
+    best_loss: float = math.inf
+    best_iteration: int = -1
+    improved_at: int = 0
+    stop_reason: str = ""
+    history: dict[str, list[float]] = dataclasses.field(default_factory=dict)
+
+
+_SCALARS = ("iteration", "trust", "rejections", "accepted", "best_loss", "best_iteration",
+            "improved_at")
+
+
+def save(path: str | pathlib.Path, state: TrainState, spec_hash: str) -> None:
+    """Write ``state`` atomically to ``path``."""
+    arrays: dict[str, Any] = {"format": np.asarray(FORMAT), "spec_hash": np.asarray(spec_hash),
+                              "theta": np.asarray(state.theta, np.float64),
+                              "stop_reason": np.asarray(state.stop_reason)}
+    arrays["best_theta"] = np.asarray(
+        state.theta if state.best_theta is None else state.best_theta, np.float64)
+    for name in _SCALARS:
+        arrays[name] = np.asarray(getattr(state, name))
+    leaves = jax.tree_util.tree_leaves(state.opt_state)
+    arrays["n_opt"] = np.asarray(len(leaves))
+    for i, leaf in enumerate(leaves):
+        arrays[f"opt_{i:03d}"] = np.asarray(leaf)
+    cols = list(state.history)
+    arrays["history_columns"] = np.asarray(cols, dtype=str)
+    for c in cols:
+        arrays[f"history/{c}"] = np.asarray(state.history[c], np.float64)
+    fj.atomic_write_npz(path, arrays)
+
+
+def read_hash(path: str | pathlib.Path) -> str:
+    """The spec hash a checkpoint (or baseline cache) was written with."""
+    with np.load(path, allow_pickle=False) as z:
+        return str(z["spec_hash"])
+
+
+def check_hash(path: str | pathlib.Path, spec_hash: str) -> None:
+    """Raise ValueError if ``path`` was written for another spec."""
+    try:
+        found = read_hash(path)
+    except (OSError, ValueError, KeyError) as exc:
+        raise ValueError(f"{str(path)!r} is not a readable tuning checkpoint ({exc}); remove "
+                         "it or pass --fresh") from None
+    if found != spec_hash:
+        raise ValueError(
+            f"the checkpoint {str(path)!r} was written for another spec (hash {found}, this "
+            f"spec has hash {spec_hash}); use another --out directory, or --fresh to discard "
+            "it and start over")
+
+
+def load(path: str | pathlib.Path, spec_hash: str, template: Any) -> TrainState:
+    """Read a checkpoint written for ``spec_hash``; ``template`` is ``optimizer.init(theta0)``
+    (gives the optax state's structure)."""
+    check_hash(path, spec_hash)
+    with np.load(path, allow_pickle=False) as z:
+        if str(z["format"]) != FORMAT:
+            raise ValueError(f"{str(path)!r} is not a {FORMAT} file")
+        leaves, treedef = jax.tree_util.tree_flatten(template)
+        n = int(z["n_opt"])
+        if n != len(leaves):
+            raise ValueError(f"{str(path)!r}: the optimiser state has {n} arrays, this spec's "
+                             f"optimiser {len(leaves)}; pass --fresh to start over")
+        restored = []
+        for i, ref in enumerate(leaves):
+            a = z[f"opt_{i:03d}"]
+            if a.shape != np.shape(ref) or a.dtype != np.asarray(ref).dtype:
+                raise ValueError(f"{str(path)!r}: optimiser array {i} has shape {a.shape} "
+                                 f"{a.dtype}, expected {np.shape(ref)} {np.asarray(ref).dtype}")
+            restored.append(jnp.asarray(a))
+        cols = [str(c) for c in z["history_columns"]]
+        state = TrainState(
+            iteration=int(z["iteration"]), theta=np.array(z["theta"]),
+            opt_state=jax.tree_util.tree_unflatten(treedef, restored),
+            trust=float(z["trust"]), rejections=int(z["rejections"]),
+            accepted=int(z["accepted"]), best_theta=np.array(z["best_theta"]),
+            best_loss=float(z["best_loss"]), best_iteration=int(z["best_iteration"]),
+            improved_at=int(z["improved_at"]), stop_reason=str(z["stop_reason"]),
+            history={c: [float(v) for v in z[f"history/{c}"]] for c in cols})
+    return state

@@ -1,0 +1,181 @@
+"""Composable loss terms, in the spirit of optax: each term is one small piece.
+
+A :class:`Term` maps the per-trajectory metrics of a rollout (``fasjax.METRIC_DOCS``) to one
+value per trajectory; :func:`combine` weighs and sums the terms and reduces the batch (mean,
+or a smooth maximum). Every term is differentiable in the gains (maxima by subgradient), so
+the whole loss can be differentiated through the rollout::
+
+    loss = combine([ise(1.0), input_excess(1.0), negative_thrust(1.0), failure(10.0)])
+    value, parts = loss(metrics, context)
+"""
+
+from __future__ import annotations
+
+import difflib
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any, NamedTuple
+
+import jax.numpy as jnp
+from jax import Array
+
+
+class Context(NamedTuple):
+    """What terms may need besides the metrics: u_max = (|u1|, |u2|) bounds (m/s^2, rad/s^2)
+    and the hover thrust per rotor m g / 2 (N), the scale of the thrust penalty."""
+
+    u_max: tuple[float, float] = (50.0, 50.0)
+    hover_thrust: float = 4.9
+
+
+class Term(NamedTuple):
+    """A weighted loss term: ``weight * fn(metrics, context)`` per trajectory."""
+
+    name: str
+    weight: float
+    fn: Callable[[Mapping[str, Array], Context], Array]
+
+
+def _f(metrics: Mapping[str, Array], name: str) -> Array:
+    return jnp.asarray(metrics[name]).astype(jnp.float64 if _x64() else jnp.float32)
+
+
+def _x64() -> bool:
+    return jnp.zeros(()).dtype == jnp.float64
+
+
+def _relu(a: Array) -> Array:
+    return jnp.maximum(a, jnp.zeros_like(a))
+
+
+def ise(weight: float = 1.0) -> Term:
+    """Mean squared tracking error rms_ex^2 + rms_ez^2 (m^2): the integrated squared error
+    of x and z divided by the horizon."""
+    return Term("ise", float(weight),
+                lambda m, c: _f(m, "rms_ex") ** 2 + _f(m, "rms_ez") ** 2)
+
+
+def tail_ise(weight: float = 1.0) -> Term:
+    """Mean squared tracking error over the second half of the horizon (m^2): the
+    steady-state part, without the initial transient."""
+    return Term("tail_ise", float(weight),
+                lambda m, c: _f(m, "rms_ex_tail") ** 2 + _f(m, "rms_ez_tail") ** 2)
+
+
+def max_error(weight: float = 1.0) -> Term:
+    """Largest errors max|x - x*| + max|z - z*| (m) (a maximum: differentiated by its
+    subgradient, the value at the worst instant)."""
+    return Term("max_error", float(weight),
+                lambda m, c: _f(m, "max_abs_ex") + _f(m, "max_abs_ez"))
+
+
+def input_excess(weight: float = 1.0) -> Term:
+    """Squared relative excess of the input peaks over Assumption 2's bounds,
+    ``(max(|u1| - 50, 0)/50)^2 + (max(|u2| - 50, 0)/50)^2`` (dimensionless)."""
+    def fn(m: Mapping[str, Array], c: Context) -> Array:
+        e1 = _relu(_f(m, "peak_u1") - c.u_max[0]) / c.u_max[0]
+        e2 = _relu(_f(m, "peak_u2") - c.u_max[1]) / c.u_max[1]
+        return e1 * e1 + e2 * e2
+    return Term("input_excess", float(weight), fn)
+
+
+def negative_thrust(weight: float = 1.0) -> Term:
+    """Squared relative negative rotor thrust ``(max(-min(f1, f2), 0) / (m g/2))^2``: a rotor
+    cannot pull (dimensionless)."""
+    def fn(m: Mapping[str, Array], c: Context) -> Array:
+        neg = _relu(-_f(m, "min_thrust")) / c.hover_thrust
+        return neg * neg
+    return Term("negative_thrust", float(weight), fn)
+
+
+def failure(weight: float = 10.0) -> Term:
+    """1 for a failed trajectory (|theta| at its limit, singular law, divergence), else 0. Its
+    gradient is zero; it makes failures show in the value and in the comparisons."""
+    return Term("failure", float(weight), lambda m, c: _f(m, "failed"))
+
+
+#: every term by name (the spec's [loss] table names them)
+TERMS: dict[str, Callable[[float], Term]] = {
+    "ise": ise, "tail_ise": tail_ise, "max_error": max_error, "input_excess": input_excess,
+    "negative_thrust": negative_thrust, "failure": failure,
+}
+REDUCTIONS: tuple[str, ...] = ("mean", "smooth_max")
+
+
+def _suggest(name: str, known: Sequence[str]) -> str:
+    near = difflib.get_close_matches(name, list(known), n=1)
+    return f"; did you mean {near[0]!r}?" if near else ""
+
+
+def get_term(name: str, weight: float) -> Term:
+    """The term ``name`` with ``weight`` (ValueError naming the nearest known term)."""
+    if name not in TERMS:
+        raise ValueError(f"unknown loss term {name!r}{_suggest(name, TERMS)} Known terms: "
+                         f"{', '.join(TERMS)}")
+    try:
+        w = float(weight)
+    except (TypeError, ValueError):
+        raise TypeError(f"loss weight of {name!r} must be a number, got {weight!r}") from None
+    if not (w >= 0 and w < float("inf")):
+        raise ValueError(f"loss weight of {name!r} must be finite and >= 0, got {weight!r}")
+    return TERMS[name](w)
+
+
+class Loss(NamedTuple):
+    """Weighted sum of terms, reduced over the batch.
+
+    ``reduce``: "mean", or "smooth_max" ``T log mean exp(l_i / T)`` with temperature ``T``
+    (in loss units): between the mean (T large) and the worst trajectory (T -> 0).
+    """
+
+    terms: tuple[Term, ...]
+    reduce: str = "mean"
+    temperature: float = 0.1
+
+    def per_trajectory(self, metrics: Mapping[str, Array], ctx: Context) -> Array:
+        """The loss of each trajectory, shape (B,)."""
+        total = None
+        for t in self.terms:
+            v = t.weight * t.fn(metrics, ctx)
+            total = v if total is None else total + v
+        return total
+
+    def __call__(self, metrics: Mapping[str, Array],
+                 ctx: Context) -> tuple[Array, dict[str, Array]]:
+        """``(value, parts)``: the scalar loss and each weighted term's batch mean."""
+        per = self.per_trajectory(metrics, ctx)
+        if self.reduce == "mean":
+            value = jnp.mean(per)
+        else:
+            T = self.temperature
+            b = jnp.asarray(per.shape[0], per.dtype)
+            value = T * (jax_logsumexp(per / T) - jnp.log(b))
+        parts = {t.name: jnp.mean(t.weight * t.fn(metrics, ctx)) for t in self.terms}
+        return value, parts
+
+
+def jax_logsumexp(a: Array) -> Array:
+    """log sum exp, stable."""
+    m = jnp.max(a)
+    return m + jnp.log(jnp.sum(jnp.exp(a - m)))
+
+
+def combine(terms: Sequence[Term], reduce: str = "mean", temperature: float = 0.1) -> Loss:
+    """Combine terms into a :class:`Loss` (``reduce`` in :data:`REDUCTIONS`)."""
+    terms = tuple(terms)
+    if not terms:
+        raise ValueError("the loss needs at least one term; known terms: " + ", ".join(TERMS))
+    if len({t.name for t in terms}) != len(terms):
+        raise ValueError(f"each loss term may appear once, got {[t.name for t in terms]}")
+    if reduce not in REDUCTIONS:
+        raise ValueError(f"unknown loss reduction {reduce!r}{_suggest(reduce, REDUCTIONS)} "
+                         f"Known: {', '.join(REDUCTIONS)}")
+    if not (isinstance(temperature, int | float) and 0 < temperature < float("inf")):
+        raise ValueError(f"temperature must be a number > 0, got {temperature!r}")
+    return Loss(terms, reduce, float(temperature))
+
+
+def from_weights(weights: Mapping[str, Any], reduce: str = "mean",
+                 temperature: float = 0.1) -> Loss:
+    """A loss from ``{term name: weight}`` (terms with weight 0 are dropped)."""
+    terms = [get_term(k, v) for k, v in weights.items()]
+    return combine([t for t in terms if t.weight > 0], reduce, temperature)

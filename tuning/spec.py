@@ -1,0 +1,351 @@
+"""The tuning spec: a TOML file of sections, every setting validated before anything runs.
+
+Unknown sections or settings are errors that name the nearest known one. The spec's hash
+(:func:`spec_hash`) identifies a run: a checkpoint written for another spec is refused.
+See ``examples/tune_default.toml`` for every setting with its default and unit.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import hashlib
+import json
+import math
+import pathlib
+from collections.abc import Mapping
+from typing import Any
+
+from fasjax import PRINTED_X_POLES, PRINTED_Z_POLES
+
+
+@dataclasses.dataclass(frozen=True)
+class Design:
+    """Fixed design choices: mu (1/s, the starting value if tuned), rho = (rho1, rho2),
+    the robust compensator on/off, P by "lyapunov" or "eigvec"."""
+
+    mu: float = 1.0
+    rho: tuple = (0.2, 0.02)
+    robust: bool = True
+    p_method: str = "lyapunov"
+
+
+@dataclasses.dataclass(frozen=True)
+class Params:
+    """The starting point and the parametrisation (see :class:`tuning.params.PoleMap`)."""
+
+    x_poles: tuple = PRINTED_X_POLES
+    z_poles: tuple = PRINTED_Z_POLES
+    epsilon: float = 1e-5
+    x_form: str = "real"
+    z_form: str = "real"
+    gap_map: str = "log"
+    margin: float = 0.05
+    min_gap: float = 0.05
+    tune_epsilon: bool = True
+    tune_mu: bool = False
+
+
+@dataclasses.dataclass(frozen=True)
+class Simulation:
+    """Rollouts: horizon t_final (s), RK4 step dt (s), sample-and-hold control_period (s, a
+    multiple of dt), precision, input saturation, trajectories per block."""
+
+    t_final: float = 10.0
+    dt: float = 0.004
+    control_period: float = 0.004
+    dtype: str = "float32"
+    saturate: bool = False
+    block: int = 256
+
+
+@dataclasses.dataclass(frozen=True)
+class Scenarios:
+    """Distributions of the training and test batches (uniform ranges (low, high)).
+
+    x0 = x0_base + x0_scale * N(0, 1) (m, m, rad, m/s, m/s, rad/s); disturbances are the sum
+    of a sinusoid (amplitude m/s^2 or rad/s^2, frequency rad/s), a 1 - cos gust (size,
+    duration s) and a bias; model mismatch draws the true mass (kg) and inertia (kg m^2).
+    """
+
+    x0_base: tuple = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    x0_scale: tuple = (0.2, 0.2, 0.05, 0.2, 0.2, 0.1)
+    sinusoid_amplitude: tuple = (0.0, 0.04)
+    sinusoid_frequency: tuple = (0.5, 6.283185307179586)
+    gust_size: tuple = (-0.1, 0.1)
+    gust_duration: tuple = (0.5, 3.0)
+    bias_size: tuple = (-0.02, 0.02)
+    mass: tuple = (0.9, 1.1)
+    inertia: tuple = (0.009, 0.011)
+
+
+@dataclasses.dataclass(frozen=True)
+class Batch:
+    """A batch of sampled scenarios: its seed and size."""
+
+    seed: int = 0
+    batch: int = 128
+
+
+@dataclasses.dataclass(frozen=True)
+class Test:
+    """The held-out test batch (another seed, the same distributions) and the Section 5
+    scenario (from rest at the origin, d = 0.02 sin(pi t), 20 s)."""
+
+    seed: int = 1
+    batch: int = 256
+    section5: bool = True
+    section5_t_final: float = 20.0
+
+
+@dataclasses.dataclass(frozen=True)
+class Loss:
+    """Loss terms and weights ({name = weight}), batch reduction, smooth-max temperature."""
+
+    weights: Any = dataclasses.field(default_factory=lambda: {
+        "ise": 1.0, "input_excess": 1.0, "negative_thrust": 1.0, "failure": 1.0})
+    reduce: str = "mean"
+    temperature: float = 0.1
+
+
+@dataclasses.dataclass(frozen=True)
+class Optimizer:
+    """optax optimiser with global-norm clipping and a learning-rate schedule; stops after
+    ``iterations``, or when the best loss has not improved by a fraction ``rel_tol`` over
+    ``patience`` iterations (0: never)."""
+
+    name: str = "adam"
+    learning_rate: float = 0.2
+    schedule: str = "cosine"
+    iterations: int = 200
+    clip_norm: float = 1.0
+    patience: int = 40
+    rel_tol: float = 1e-3
+    max_rejections: int = 20
+
+
+@dataclasses.dataclass(frozen=True)
+class Gradient:
+    """How gradients are computed: "forward" (jacfwd over theta), "forward_K" (jacfwd over
+    the 6 effective gains K, chained through the gain design), "reverse" (with
+    jax.checkpoint per chunk of steps)."""
+
+    mode: str = "forward_K"
+
+
+@dataclasses.dataclass(frozen=True)
+class Checkpoint:
+    """Checkpoint every ``every`` iterations (not part of the spec hash)."""
+
+    every: int = 10
+
+
+@dataclasses.dataclass(frozen=True)
+class Baseline:
+    """Derivative-free baselines at the same rollout budget (budget_factor x the gradient
+    run's rollouts): "random_search" (a (1+1)-ES in numpy) and/or "cma" (needs ``cma``)."""
+
+    methods: tuple = ("random_search",)
+    budget_factor: float = 1.0
+    sigma: float = 0.3
+    seed: int = 0
+
+
+@dataclasses.dataclass(frozen=True)
+class Debug:
+    """Testing hooks: make the loss NaN from this iteration on (-1: never)."""
+
+    nan_at_iteration: int = -1
+
+
+@dataclasses.dataclass(frozen=True)
+class Spec:
+    """The whole tuning spec."""
+
+    design: Design = Design()
+    params: Params = Params()
+    simulation: Simulation = Simulation()
+    scenarios: Scenarios = Scenarios()
+    train: Batch = Batch()
+    test: Test = Test()
+    loss: Loss = Loss()
+    optimizer: Optimizer = Optimizer()
+    gradient: Gradient = Gradient()
+    checkpoint: Checkpoint = Checkpoint()
+    baseline: Baseline = Baseline()
+    debug: Debug = Debug()
+
+
+GRADIENT_MODES: tuple[str, ...] = ("forward", "forward_K", "reverse")
+DTYPES: tuple[str, ...] = ("float32", "float64")
+
+
+def _suggest(name: str, known: list[str]) -> str:
+    near = difflib.get_close_matches(name, known, n=1)
+    return f"; did you mean {near[0]!r}?" if near else ""
+
+
+def _coerce(section: str, name: str, default: Any, value: Any) -> Any:
+    where = f"[{section}] {name}"
+    if isinstance(default, bool):
+        if not isinstance(value, bool):
+            raise TypeError(f"{where} must be true or false, got {value!r}")
+        return value
+    if isinstance(default, int):
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise TypeError(f"{where} must be an integer, got {value!r}")
+        return value
+    if isinstance(default, float):
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise TypeError(f"{where} must be a number, got {value!r}")
+        return float(value)
+    if isinstance(default, str):
+        if not isinstance(value, str):
+            raise TypeError(f"{where} must be a string, got {value!r}")
+        return value
+    if isinstance(default, tuple):
+        if not isinstance(value, list | tuple):
+            raise TypeError(f"{where} must be a list, got {value!r}")
+        return tuple(_pole(where, v) if name.endswith("poles") else v for v in value)
+    if isinstance(default, dict):
+        if not isinstance(value, Mapping):
+            raise TypeError(f"{where} must be a table {{name = value}}, got {value!r}")
+        return dict(value)
+    return value
+
+
+def _pole(where: str, v: Any) -> Any:
+    """A pole written as a number, "re+imj" or [re, im]."""
+    if isinstance(v, bool):
+        raise TypeError(f"{where}: a pole must be a number, got {v!r}")
+    if isinstance(v, int | float):
+        return float(v)
+    if isinstance(v, str):
+        try:
+            c = complex(v.replace(" ", ""))
+        except ValueError:
+            raise ValueError(f"{where}: cannot read the pole {v!r} (write -1.5, '-1+2j' or "
+                             "[-1, 2])") from None
+        return c if c.imag else c.real
+    if isinstance(v, list | tuple) and len(v) == 2 and all(
+            isinstance(a, int | float) and not isinstance(a, bool) for a in v):
+        return complex(float(v[0]), float(v[1])) if v[1] else float(v[0])
+    raise TypeError(f"{where}: a pole is a number, 're+imj' or [re, im], got {v!r}")
+
+
+def spec_from_dict(doc: Mapping[str, Any]) -> Spec:
+    """Build and validate a :class:`Spec` from nested dictionaries (a parsed TOML file)."""
+    sections = {f.name: f for f in dataclasses.fields(Spec)}
+    built: dict[str, Any] = {}
+    for sec, values in doc.items():
+        if sec not in sections:
+            raise ValueError(f"unknown spec section [{sec}]{_suggest(sec, list(sections))} "
+                             f"Sections: {', '.join(sections)}")
+        if not isinstance(values, Mapping):
+            raise TypeError(f"[{sec}] must be a table of settings, got {values!r}")
+        cls = sections[sec].default.__class__
+        defaults = cls()
+        fields = {f.name for f in dataclasses.fields(cls)}
+        kwargs = {}
+        for key, value in values.items():
+            if key not in fields:
+                raise ValueError(f"unknown setting {key!r} in [{sec}]"
+                                 f"{_suggest(key, sorted(fields))} Settings of [{sec}]: "
+                                 f"{', '.join(sorted(fields))}")
+            kwargs[key] = _coerce(sec, key, getattr(defaults, key), value)
+        built[sec] = dataclasses.replace(defaults, **kwargs)
+    spec = Spec(**built)
+    validate(spec)
+    return spec
+
+
+def load_spec(path: str | pathlib.Path | None) -> Spec:
+    """Read a spec from a TOML file (None: every default)."""
+    if path is None:
+        return spec_from_dict({})
+    p = pathlib.Path(path)
+    try:
+        import tomllib
+    except ModuleNotFoundError:  # Python 3.10
+        import tomli as tomllib  # type: ignore[no-redef]
+    try:
+        doc = tomllib.loads(p.read_text())
+    except FileNotFoundError:
+        raise FileNotFoundError(f"spec file {str(p)!r} does not exist") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ValueError(f"spec file {str(p)!r} is not valid TOML: {exc}") from None
+    return spec_from_dict(doc)
+
+
+def _check(ok: bool, message: str) -> None:
+    if not ok:
+        raise ValueError(message)
+
+
+def _finite_pos(x: float) -> bool:
+    return math.isfinite(x) and x > 0
+
+
+def validate(spec: Spec) -> None:
+    """Every check that needs no compilation (the gain-dependent ones run when the problem
+    is built: Condition 1 at the start, the loss terms, the optimiser)."""
+    o = spec.optimizer
+    _check(_finite_pos(o.learning_rate),
+           f"[optimizer] learning_rate must be finite and > 0, got {o.learning_rate!r}")
+    _check(o.iterations >= 1, f"[optimizer] iterations must be >= 1, got {o.iterations}")
+    _check(_finite_pos(o.clip_norm),
+           f"[optimizer] clip_norm must be finite and > 0, got {o.clip_norm!r}")
+    _check(o.patience >= 0, f"[optimizer] patience must be >= 0, got {o.patience}")
+    _check(o.rel_tol >= 0, f"[optimizer] rel_tol must be >= 0, got {o.rel_tol}")
+    _check(o.max_rejections >= 1,
+           f"[optimizer] max_rejections must be >= 1, got {o.max_rejections}")
+    p = spec.params
+    _check(math.isfinite(p.epsilon) and p.epsilon > 0,
+           f"[params] epsilon must be finite and > 0 (the compensator's eps), got {p.epsilon!r}")
+    _check(_finite_pos(spec.design.mu), f"[design] mu must be finite and > 0, got "
+                                        f"{spec.design.mu!r}")
+    g = spec.gradient.mode
+    _check(g in GRADIENT_MODES, f"[gradient] mode must be one of {GRADIENT_MODES}, got {g!r}"
+                                f"{_suggest(g, list(GRADIENT_MODES))}")
+    s = spec.simulation
+    _check(s.dtype in DTYPES, f"[simulation] dtype must be one of {DTYPES}, got {s.dtype!r}")
+    for name in ("t_final", "dt", "control_period"):
+        _check(_finite_pos(getattr(s, name)),
+               f"[simulation] {name} must be finite and > 0 s, got {getattr(s, name)!r}")
+    _check(s.block >= 1, f"[simulation] block must be >= 1, got {s.block}")
+    for sec in ("train", "test"):
+        b = getattr(spec, sec)
+        _check(b.batch >= 1, f"[{sec}] batch must be >= 1, got {b.batch}")
+        _check(b.seed >= 0, f"[{sec}] seed must be >= 0, got {b.seed}")
+    _check(spec.test.seed != spec.train.seed,
+           f"[test] seed must differ from [train] seed ({spec.train.seed}): the test batch is "
+           "held out")
+    _check(spec.checkpoint.every >= 1,
+           f"[checkpoint] every must be >= 1, got {spec.checkpoint.every}")
+    b = spec.baseline
+    for m in b.methods:
+        _check(m in ("random_search", "cma"), f"[baseline] unknown method {m!r}"
+               f"{_suggest(str(m), ['random_search', 'cma'])} Known: random_search, cma")
+    _check(_finite_pos(b.budget_factor), f"[baseline] budget_factor must be > 0, got "
+                                         f"{b.budget_factor!r}")
+    _check(_finite_pos(b.sigma), f"[baseline] sigma must be > 0, got {b.sigma!r}")
+
+
+def spec_dict(spec: Spec) -> dict[str, Any]:
+    """The spec as plain JSON-friendly data (complex poles as [re, im])."""
+    def clean(v: Any) -> Any:
+        if isinstance(v, complex):
+            return [v.real, v.imag]
+        if isinstance(v, dict):
+            return {k: clean(x) for k, x in sorted(v.items())}
+        if isinstance(v, list | tuple):
+            return [clean(x) for x in v]
+        return v
+    return clean(dataclasses.asdict(spec))
+
+
+def spec_hash(spec: Spec) -> str:
+    """SHA-256 of everything in the spec that affects the result ([checkpoint] excluded)."""
+    d = spec_dict(spec)
+    d.pop("checkpoint")
+    return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()[:16]
