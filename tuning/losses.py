@@ -102,8 +102,9 @@ REDUCTIONS: tuple[str, ...] = ("mean", "smooth_max")
 
 
 def _suggest(name: str, known: Sequence[str]) -> str:
-    near = difflib.get_close_matches(name, list(known), n=1)
-    return f"; did you mean {near[0]!r}?" if near else ""
+    lower = {k.lower(): k for k in known}
+    near = difflib.get_close_matches(name.lower(), list(lower), n=1)
+    return f"; did you mean {lower[near[0]]!r}?" if near else "."
 
 
 def get_term(name: str, weight: float) -> Term:

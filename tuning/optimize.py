@@ -57,8 +57,9 @@ class NonFiniteError(RuntimeError):
 
 
 def _unknown(kind: str, name: str, known: Any) -> ValueError:
-    near = difflib.get_close_matches(name, list(known), n=1)
-    hint = f"; did you mean {near[0]!r}?" if near else ""
+    lower = {k.lower(): k for k in known}
+    near = difflib.get_close_matches(name.lower(), list(lower), n=1)
+    hint = f"; did you mean {lower[near[0]]!r}?" if near else "."
     return ValueError(f"[optimizer] unknown {kind} {name!r}{hint} Known: {', '.join(known)}")
 
 
@@ -174,14 +175,16 @@ def _iterate(problem: Problem, state: ckpt.TrainState, opt: optax.GradientTransf
         raise NonFiniteError(f"the {what} became non-finite at iteration {it} (loss = {loss}); "
                              f"the run stopped and {kept}")
     theta = jnp.asarray(state.theta, jnp.float64)
-    updates, new_opt = opt.update(jnp.asarray(grad, jnp.float64), state.opt_state, theta)
+    with jax.numpy_dtype_promotion("standard"):  # optax mixes Python floats and int32 counts
+        updates, new_opt = opt.update(jnp.asarray(grad, jnp.float64), state.opt_state, theta)
     proposal = state.theta + state.trust * np.asarray(updates, np.float64)
     try:
         problem.check(proposal)
         accepted = True
     except ValueError:
         accepted = False
-    lr = float(schedule(state.accepted))
+    with jax.numpy_dtype_promotion("standard"):
+        lr = float(schedule(state.accepted))
     row = _row(problem, it, state.theta, loss, grad, parts, lr, accepted, state.trust)
     row["seconds"] = time.perf_counter() - t0
     for k, v in row.items():
@@ -202,6 +205,8 @@ def _iterate(problem: Problem, state: ckpt.TrainState, opt: optax.GradientTransf
         if state.rejections >= o.max_rejections:
             state.stop_reason = "rejections"
     state.iteration = it + 1
+    if spec.debug.sleep > 0:
+        time.sleep(spec.debug.sleep)
     if o.patience and state.iteration - state.improved_at > o.patience:
         state.stop_reason = "converged"
     bar.update(1)

@@ -117,8 +117,8 @@ class PoleMap:
         if form == "real":
             return re
         im = 0.5 * self.min_gap + s[n_real:] * _gap(w[n_real:], self.gap_map)
-        pairs = [jnp.stack([re[k] + 1j * im[k], re[k] - 1j * im[k]]) for k in range(n_real)]
-        return jnp.concatenate(pairs)
+        upper = jax.lax.complex(re, im)
+        return jnp.stack([upper, jnp.conj(upper)], axis=1).reshape(-1)
 
     def unpack(self, theta: Array) -> tuple[Array, Array, Array, Array]:
         """``(x_poles (4,), z_poles (2,), eps, mu)``; poles are complex for a complex form."""

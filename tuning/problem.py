@@ -92,7 +92,7 @@ class Problem:
     batch: int
     mode: str = "forward_K"
     _value: Callable | None = None
-    _grad: Callable | None = None
+    _grad: dict[str, Callable] = dataclasses.field(default_factory=dict)
 
     @property
     def dtype(self) -> Any:
@@ -117,6 +117,11 @@ class Problem:
         return fj.design_gains(xp, zp, mu=mu, epsilon=eps, rho=jnp.asarray(d.rho),
                                robust=d.robust, p_method=d.p_method)
 
+    def feedback_gains(self, theta: Array) -> Array:
+        """The 6 effective feedback gains (K_x, K_z) at theta (traceable)."""
+        g = self.gains(theta)
+        return jnp.concatenate([g.x.K, g.z.K])
+
     def _loss_of_gains(self, gains: Any, scen: Any, remat: bool = False) -> tuple[Array, dict]:
         shared = fj.make_shared(self.cfg, self.spec.simulation.dt, gains=gains,
                                 dtype=self.dtype)
@@ -136,12 +141,15 @@ class Problem:
             v, parts = self._value(jnp.asarray(theta, jnp.float64), self.scen)
         return float(v), {k: float(a) for k, a in parts.items()}
 
-    def value_and_grad(self, theta: Any) -> tuple[float, np.ndarray, dict[str, float]]:
-        """The loss, its gradient with respect to theta (numpy float64) and its parts."""
+    def value_and_grad(self, theta: Any,
+                       mode: str | None = None) -> tuple[float, np.ndarray, dict[str, float]]:
+        """The loss, its gradient with respect to theta (numpy float64) and its parts;
+        ``mode`` overrides the problem's gradient mode."""
+        mode = self.mode if mode is None else mode
         with jax.enable_x64(True):
-            if self._grad is None:
-                self._grad = jax.jit(self._grad_fn(self.mode))
-            v, g, parts = self._grad(jnp.asarray(theta, jnp.float64), self.scen)
+            if mode not in self._grad:
+                self._grad[mode] = jax.jit(self._grad_fn(mode))
+            v, g, parts = self._grad[mode](jnp.asarray(theta, jnp.float64), self.scen)
         return float(v), np.asarray(g, dtype=np.float64), {k: float(a) for k, a in
                                                            parts.items()}
 
@@ -162,10 +170,6 @@ class Problem:
             return rev
         if mode == "forward_K":
             def fwd_k(theta: Array, scen: Any) -> tuple:
-                def k_of(th: Array) -> Array:
-                    g = self.gains(th)
-                    return jnp.concatenate([g.x.K, g.z.K])
-
                 g0 = jax.lax.stop_gradient(self.gains(theta))
                 K0 = jnp.concatenate([g0.x.K, g0.z.K])
 
@@ -177,7 +181,7 @@ class Problem:
                     return v, (v, parts)
 
                 dl_dK, (v, parts) = jax.jacfwd(f, has_aux=True)(K0)
-                dK = jax.jacfwd(k_of)(theta)
+                dK = jax.jacfwd(self.feedback_gains)(theta)
                 return v, dl_dK @ dK, parts
             return fwd_k
         raise ValueError(f"gradient mode must be one of forward, forward_K, reverse; got "

@@ -153,9 +153,11 @@ class Baseline:
 
 @dataclasses.dataclass(frozen=True)
 class Debug:
-    """Testing hooks: make the loss NaN from this iteration on (-1: never)."""
+    """Testing hooks: make the loss NaN from this iteration on (-1: never); sleep this many
+    seconds after each iteration (so that a test can kill a run mid-way)."""
 
     nan_at_iteration: int = -1
+    sleep: float = 0.0
 
 
 @dataclasses.dataclass(frozen=True)
@@ -181,8 +183,9 @@ DTYPES: tuple[str, ...] = ("float32", "float64")
 
 
 def _suggest(name: str, known: list[str]) -> str:
-    near = difflib.get_close_matches(name, known, n=1)
-    return f"; did you mean {near[0]!r}?" if near else ""
+    lower = {k.lower(): k for k in known}
+    near = difflib.get_close_matches(name.lower(), list(lower), n=1)
+    return f"; did you mean {lower[near[0]]!r}?" if near else "."
 
 
 def _coerce(section: str, name: str, default: Any, value: Any) -> Any:

@@ -1,0 +1,218 @@
+"""Running the tuner: resume after SIGKILL, NaN stop, rejected steps, foreign checkpoints."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import fasjax as fj
+import tuning
+from tuning import baseline, checkpoint, optimize
+
+ROOT = Path(__file__).resolve().parents[1]
+TINY = """
+[simulation]
+t_final = 0.2
+[train]
+batch = 2
+[test]
+batch = 4
+section5_t_final = 0.2
+[optimizer]
+iterations = 24
+patience = 0
+[checkpoint]
+every = 4
+[baseline]
+methods = ["random_search"]
+budget_factor = 0.5
+"""
+
+
+def _env(cache: Path) -> dict:
+    env = dict(os.environ, PYTHONPATH=str(ROOT), JAX_NUM_CPU_DEVICES="1",
+               JAX_COMPILATION_CACHE_DIR=str(cache),
+               JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0")
+    env.pop("XLA_FLAGS", None)
+    return env
+
+
+def _cli(spec: Path, out: Path, env: dict, *extra: str) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", "fasjax", "tune", str(spec), "--out",
+                             str(out), "--no-progress", *extra], cwd=ROOT, env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def _ckpt_iteration(path: Path) -> int:
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            return int(z["iteration"])
+    except (OSError, ValueError, KeyError, EOFError):
+        return -1
+
+
+def test_cli_resumes_after_sigkill_to_the_same_result_and_guards_its_outputs(tmp_path):
+    env = _env(tmp_path / "jax-cache")
+    spec = tmp_path / "tiny.toml"
+    spec.write_text(TINY + "[debug]\nsleep = 0.05\n")
+    # the uninterrupted reference run (no comparison: only the training result matters here)
+    ref = _cli(spec, tmp_path / "ref", env, "--no-compare")
+    out, err = ref.communicate(timeout=240)
+    assert ref.returncode == 0, err
+    # the same run, killed with SIGKILL after its second checkpoint, then restarted
+    proc = _cli(spec, tmp_path / "run", env, "--no-compare")
+    ckpt_path = tmp_path / "run" / "checkpoint.npz"
+    deadline = time.time() + 240
+    while _ckpt_iteration(ckpt_path) < 8 and time.time() < deadline and proc.poll() is None:
+        time.sleep(0.02)
+    proc.send_signal(signal.SIGKILL)
+    proc.communicate(timeout=60)
+    killed_at = _ckpt_iteration(ckpt_path)
+    assert 8 <= killed_at < 24 and not (tmp_path / "run" / "tuned_gains.json").exists()
+    again = _cli(spec, tmp_path / "run", env, "--no-compare")
+    out2, err2 = again.communicate(timeout=240)
+    assert again.returncode == 0, err2
+    assert f"resuming from {ckpt_path} at iteration {killed_at}" in out2
+    with np.load(tmp_path / "ref" / "checkpoint.npz") as a, np.load(ckpt_path) as b:
+        for key in ("theta", "best_theta", "best_loss", "iteration", "history/loss",
+                    "history/grad_norm", "opt_000", "opt_001", "opt_002"):
+            np.testing.assert_array_equal(a[key], b[key], err_msg=key)
+    ref_gains = json.loads((tmp_path / "ref" / "tuned_gains.json").read_text())
+    run_gains = json.loads((tmp_path / "run" / "tuned_gains.json").read_text())
+    for key in ("x_poles", "z_poles", "epsilon", "mu"):
+        assert ref_gains[key] == run_gains[key]
+    # the tuned gains load through the API (validated again by Config.replace)
+    cfg = fj.paper_setup().replace(**fj.load_gains(tmp_path / "run" / "tuned_gains.json"))
+    assert cfg.gains_variant == "custom" and cfg.epsilon == run_gains["epsilon"]
+    hist = (tmp_path / "run" / "history.csv").read_text().splitlines()
+    assert hist[0].startswith("iteration,loss,grad_norm") and len(hist) == 25
+    for name in ("loss.png", "eigenvalues.png", "baseline.png", "baseline_random_search.npz"):
+        assert (tmp_path / "run" / name).exists(), name
+
+    # another spec on the same directory: refused before anything runs
+    other = tmp_path / "other.toml"
+    other.write_text(TINY.replace("batch = 2", "batch = 3"))
+    bad = _cli(other, tmp_path / "run", env)
+    _, err3 = bad.communicate(timeout=120)
+    assert bad.returncode == 2 and "written for another spec" in err3
+    assert len(err3.strip().splitlines()) == 1
+
+    # a NaN at iteration 6: exit status 1, message naming it, checkpoint of iteration 4 kept
+    nan_spec = tmp_path / "nan.toml"
+    nan_spec.write_text(TINY + "[debug]\nnan_at_iteration = 6\n")
+    nan = _cli(nan_spec, tmp_path / "nan", env, "--no-baseline", "--no-compare")
+    _, err4 = nan.communicate(timeout=240)
+    assert nan.returncode == 1, err4
+    assert "non-finite at iteration 6" in err4 and "iteration 4" in err4
+    assert _ckpt_iteration(tmp_path / "nan" / "checkpoint.npz") == 4
+    assert not (tmp_path / "nan" / "tuned_gains.json").exists()
+
+
+def _fake(problem, f, grad):
+    """Replace the rollout loss by an analytic one (no compilation)."""
+    problem.value_and_grad = lambda theta, mode=None: (f(theta), grad(theta), {"fake": 0.0})
+    return problem
+
+
+@pytest.fixture()
+def tiny_problem():
+    return tuning.build_problem(tuning.spec_from_dict({
+        "simulation": {"t_final": 0.2}, "train": {"batch": 2},
+        "optimizer": {"iterations": 10, "patience": 0, "learning_rate": 0.1},
+        "checkpoint": {"every": 2}}))
+
+
+def test_rejected_step_keeps_theta_and_optimiser_state_and_halves_the_step(tiny_problem,
+                                                                          tmp_path):
+    target = tiny_problem.theta0 + 1.0
+    prob = _fake(tiny_problem, lambda th: float(np.sum((th - target) ** 2)),
+                 lambda th: 2 * (th - target))
+    calls = []
+    real_check = prob.check
+
+    def check(theta):
+        calls.append(theta.copy())
+        if len(calls) in (3, 4):
+            raise ValueError("rejected by the core")
+        return real_check(theta)
+
+    prob.check = check
+    state = optimize.train(prob, tmp_path, progress=False, log=lambda s: None)
+    acc = state.history["accepted"]
+    assert acc[:5] == [1.0, 1.0, 0.0, 0.0, 1.0]
+    th = np.asarray([[state.history[f"theta_{n}"][i] for n in prob.pmap.names]
+                     for i in range(5)])
+    np.testing.assert_array_equal(th[2], th[3])  # a rejected step leaves theta
+    np.testing.assert_array_equal(th[3], th[4])
+    assert state.history["trust"][:5] == [1.0, 1.0, 1.0, 0.5, 0.25]
+    # the accepted step after two rejections is the optax step the state gave, x 0.25
+    np.testing.assert_allclose(th[4] + 0.25 * (calls[2] - th[2]), calls[4], rtol=0,
+                               atol=1e-12)
+    assert state.stop_reason == "iterations" and state.best_loss < prob.value_and_grad(
+        prob.theta0)[0]
+
+
+def test_nan_loss_stops_naming_the_iteration_and_keeps_the_last_checkpoint(tiny_problem,
+                                                                           tmp_path):
+    count = {"n": 0}
+
+    def f(th):
+        count["n"] += 1
+        return float("nan") if count["n"] == 6 else float(np.sum(th ** 2))
+
+    prob = _fake(tiny_problem, f, lambda th: 2 * th)
+    with pytest.raises(optimize.NonFiniteError,
+                       match=r"loss became non-finite at iteration 5 .*\(iteration 4\)"):
+        optimize.train(prob, tmp_path, progress=False, log=lambda s: None)
+    with np.load(tmp_path / "checkpoint.npz") as z:
+        assert int(z["iteration"]) == 4 and len(z["history/loss"]) == 4
+    grad_nan = _fake(tiny_problem, lambda th: 1.0, lambda th: th * np.nan)
+    with pytest.raises(optimize.NonFiniteError, match="gradient became non-finite at "
+                                                      "iteration 4"):
+        optimize.train(grad_nan, tmp_path, progress=False, log=lambda s: None)
+
+
+def test_checkpoint_of_another_spec_is_refused(tiny_problem, tmp_path):
+    prob = _fake(tiny_problem, lambda th: float(np.sum(th ** 2)), lambda th: 2 * th)
+    optimize.train(prob, tmp_path, progress=False, log=lambda s: None)
+    other = tuning.spec_from_dict({"train": {"batch": 3}})
+    with pytest.raises(ValueError, match="written for another spec"):
+        tuning.tune(other, tmp_path, progress=False, log=lambda s: None)
+    with pytest.raises(ValueError, match="written for another spec"):
+        checkpoint.load(tmp_path / "checkpoint.npz", tuning.spec_hash(other), None)
+
+
+@pytest.mark.parametrize("method", ["random_search", "cma"])
+def test_baseline_cache_replays_an_interrupted_search(tmp_path, method):
+    pytest.importorskip("cma") if method == "cma" else None
+    target = np.array([0.3, -0.2, 0.5])
+    evaluated = []
+
+    def value(th):
+        evaluated.append(th.copy())
+        if len(evaluated) == 9 and stop["now"]:
+            raise KeyboardInterrupt  # a kill between two evaluations
+        return float(np.sum((th - target) ** 2))
+
+    stop = {"now": False}
+    kw = dict(theta0=np.zeros(3), n_evals=20, sigma=0.3, seed=4, every=2, spec_hash="h")
+    best_ref, trace_ref, _ = baseline.run_baseline(method, value, lambda th: None,
+                                                   out_dir=tmp_path / "ref", **kw)
+    evaluated.clear()
+    stop["now"] = True
+    with pytest.raises(KeyboardInterrupt):
+        baseline.run_baseline(method, value, lambda th: None, out_dir=tmp_path / "run", **kw)
+    stop["now"] = False
+    evaluated.clear()
+    best, trace, replayed = baseline.run_baseline(method, value, lambda th: None,
+                                                  out_dir=tmp_path / "run", **kw)
+    assert replayed == 8 and len(evaluated) == 20 - 8  # cached values are not recomputed
+    np.testing.assert_array_equal(best, best_ref)
+    assert trace == trace_ref and len(trace) == 20
+    assert min(trace) < trace[0]  # the search makes progress on a quadratic
