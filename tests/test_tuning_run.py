@@ -1,5 +1,6 @@
 """Running the tuner: resume after SIGKILL, NaN stop, rejected steps, foreign checkpoints."""
 
+import dataclasses
 import json
 import os
 import signal
@@ -103,16 +104,6 @@ def test_cli_resumes_after_sigkill_to_the_same_result_and_guards_its_outputs(tmp
     assert bad.returncode == 2 and "written for another spec" in err3
     assert len(err3.strip().splitlines()) == 1
 
-    # a NaN at iteration 6: exit status 1, message naming it, checkpoint of iteration 4 kept
-    nan_spec = tmp_path / "nan.toml"
-    nan_spec.write_text(TINY + "[debug]\nnan_at_iteration = 6\n")
-    nan = _cli(nan_spec, tmp_path / "nan", env, "--no-baseline", "--no-compare")
-    _, err4 = nan.communicate(timeout=240)
-    assert nan.returncode == 1, err4
-    assert "non-finite at iteration 6" in err4 and "iteration 4" in err4
-    assert _ckpt_iteration(tmp_path / "nan" / "checkpoint.npz") == 4
-    assert not (tmp_path / "nan" / "tuned_gains.json").exists()
-
 
 def _fake(problem, f, grad):
     """Replace the rollout loss by an analytic one (no compilation)."""
@@ -176,6 +167,27 @@ def test_nan_loss_stops_naming_the_iteration_and_keeps_the_last_checkpoint(tiny_
     with pytest.raises(optimize.NonFiniteError, match="gradient became non-finite at "
                                                       "iteration 4"):
         optimize.train(grad_nan, tmp_path, progress=False, log=lambda s: None)
+
+
+def test_nan_injected_by_the_spec_option_stops_the_cli_with_status_1(tiny_problem, tmp_path,
+                                                                     monkeypatch, capsys):
+    spec = dataclasses.replace(tiny_problem.spec,
+                               debug=tuning.spec.Debug(nan_at_iteration=3))
+    prob = _fake(dataclasses.replace(tiny_problem, spec=spec),
+                 lambda th: float(np.sum(th ** 2)), lambda th: 2 * th)
+    with pytest.raises(optimize.NonFiniteError, match=r"at iteration 3 .*\(iteration 2\)"):
+        optimize.train(prob, tmp_path, progress=False, log=lambda s: None)
+
+    def fake_tune(*args, **kwargs):
+        optimize.train(prob, tmp_path / "cli", progress=False, log=lambda s: None)
+
+    monkeypatch.setattr(tuning, "tune", fake_tune)
+    from fasjax.cli import main
+
+    assert main(["tune", "--out", str(tmp_path / "cli")]) == 1
+    err = capsys.readouterr().err
+    assert "non-finite at iteration 3" in err and "iteration 2" in err
+    assert not (tmp_path / "cli" / "tuned_gains.json").exists()
 
 
 def test_checkpoint_of_another_spec_is_refused(tiny_problem, tmp_path):

@@ -43,11 +43,16 @@ class TuneResult:
 
 def tune(spec: Spec, out_dir: str | pathlib.Path, *, progress: bool = True,
          fresh: bool = False, baselines: bool = True, comparison: bool = True,
-         log: Callable[[str], None] = print) -> TuneResult:
+         log: Callable[[str], None] = print, problem: Problem | None = None) -> TuneResult:
     """Run the tuning job of ``spec`` into ``out_dir`` (resuming a checkpoint of the same
-    spec; ``fresh`` discards one). Every input error is raised before anything compiles."""
+    spec; ``fresh`` discards one). Every input error is raised before anything compiles.
+    ``problem``: the training problem of ``spec`` if already built (its compiled loss and
+    gradient are reused)."""
     out = pathlib.Path(out_dir)
-    problem = build_problem(spec)
+    if problem is None:
+        problem = build_problem(spec)
+    elif spec_hash(problem.spec) != spec_hash(spec):
+        raise ValueError("problem was built from another spec than the one passed to tune")
     make_optimizer(spec.optimizer)
     h = spec_hash(spec)
     out.mkdir(parents=True, exist_ok=True)
