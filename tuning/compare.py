@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 from typing import Any
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -64,7 +65,8 @@ def evaluate_test(problem: Problem, values: dict[str, Any], seed: int,
                             diagnostics="lyapunov", block=s.block, dtype=s.dtype)
     m = out.metrics
     ok = ~out.failed
-    loss, _ = problem.loss({k: jnp.asarray(v) for k, v in m.items()}, problem.context())
+    with jax.enable_x64(True):
+        loss, _ = problem.loss({k: jnp.asarray(v) for k, v in m.items()}, problem.context())
     row = {"loss": float(loss)}
     for k in ("max_abs_ex", "max_abs_ez", "rms_ex", "rms_ez"):
         row[k] = _stat(m[k], ok, "mean")

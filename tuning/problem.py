@@ -56,15 +56,16 @@ def sample_batch(spec: Spec, seed: int, n: int) -> tuple[np.ndarray, Any, Any]:
     """``(x0s (n, 6), disturbances, plants)`` drawn with ``seed`` from the spec's
     distributions by the samplers of :mod:`fasjax.families`."""
     sc = spec.scenarios
-    k = jax.random.split(jax.random.PRNGKey(seed), 5)
-    x0s = families.perturb_states(k[0], n, sc.x0_base, sc.x0_scale)
-    dist = fj.SumOf((
-        families.sample_sinusoids(k[1], n, amplitude=sc.sinusoid_amplitude,
-                                  frequency=sc.sinusoid_frequency),
-        families.sample_gusts(k[2], n, onset=(0.0, spec.simulation.t_final),
-                              duration=sc.gust_duration, size=sc.gust_size),
-        families.sample_biases(k[3], n, size=sc.bias_size)))
-    plants = families.sample_plants(k[4], n, mass=sc.mass, inertia=sc.inertia)
+    with jax.enable_x64(True):  # the same draws whatever the caller's precision
+        k = jax.random.split(jax.random.PRNGKey(seed), 5)
+        x0s = families.perturb_states(k[0], n, sc.x0_base, sc.x0_scale)
+        dist = fj.SumOf((
+            families.sample_sinusoids(k[1], n, amplitude=sc.sinusoid_amplitude,
+                                      frequency=sc.sinusoid_frequency),
+            families.sample_gusts(k[2], n, onset=(0.0, spec.simulation.t_final),
+                                  duration=sc.gust_duration, size=sc.gust_size),
+            families.sample_biases(k[3], n, size=sc.bias_size)))
+        plants = families.sample_plants(k[4], n, mass=sc.mass, inertia=sc.inertia)
     return x0s, dist, plants
 
 

@@ -15,8 +15,6 @@ import time
 from collections.abc import Callable
 from typing import Any
 
-import jax
-
 import fasjax as fj
 
 from . import baseline as dfo
@@ -119,15 +117,14 @@ def _compare(problem: Problem, values: dict[str, Any],
     sets["tuned"] = values
     for method, info in found.items():
         sets[method] = info["values"]
-    with jax.enable_x64(True):
-        test = {name: compare.evaluate_test(problem, v, spec.test.seed, spec.test.batch)
+    test = {name: compare.evaluate_test(problem, v, spec.test.seed, spec.test.batch)
+            for name, v in sets.items()}
+    sec5: dict[str, dict[str, dict[str, Any]]] = {}
+    if spec.test.section5:
+        for label, sampled in (("sampled", True), ("continuous", False)):
+            sec5[label] = {name: compare.evaluate_section5(
+                problem, v, sampled=sampled, t_final=spec.test.section5_t_final)
                 for name, v in sets.items()}
-        sec5: dict[str, dict[str, dict[str, Any]]] = {}
-        if spec.test.section5:
-            for label, sampled in (("sampled", True), ("continuous", False)):
-                sec5[label] = {name: compare.evaluate_section5(
-                    problem, v, sampled=sampled, t_final=spec.test.section5_t_final)
-                    for name, v in sets.items()}
     text = compare.verdict(test, spec.test.batch, spec.test.seed)
     return test, sec5, text
 
