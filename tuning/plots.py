@@ -29,9 +29,14 @@ def loss_figure(history: Mapping[str, Sequence[float]]) -> Any:
     fig, ax = plt.subplots(figsize=(6.4, 4.0))
     it = np.asarray(history["iteration"])
     ax.semilogy(it, history["loss"], "k-", lw=2, label="loss")
+    loss = np.asarray(history["loss"], float)
     for k in history:
-        if k.startswith("term_") and np.any(np.asarray(history[k]) > 0):
-            ax.semilogy(it, np.maximum(np.asarray(history[k]), 1e-12), lw=1, label=k[5:])
+        v = np.asarray(history[k], float)
+        if k.startswith("term_") and np.any(v > 0):
+            ax.semilogy(it, np.where(v > 0, v, np.nan), lw=1, label=k[5:])  # 0: not drawn
+    finite = loss[np.isfinite(loss) & (loss > 0)]
+    if finite.size:
+        ax.set_ylim(bottom=1e-3 * float(np.min(finite)))
     ax.set_xlabel("iteration")
     ax.set_ylabel("training loss")
     ax.set_title("Gradient-based tuning: training loss")
