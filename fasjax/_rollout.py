@@ -94,8 +94,10 @@ class Options(NamedTuple):
         diagnostics: "basic" (errors, inputs, thrusts, failures, V_z), "lyapunov" (adds V_x
             on true derivatives and Assumption 2's x-channel term) or "full" (adds phi_x).
         block: trajectories per block (``lax.map`` over blocks).
-        remat: wrap each chunk of steps in ``jax.checkpoint``, so that reverse-mode
-            gradients store one carry per chunk instead of every step's residuals.
+
+    Reverse-mode differentiation always checkpoints each chunk of steps (``jax.checkpoint``):
+    the backward pass stores one carry per chunk instead of every stage's residuals, and the
+    forward pass pays nothing for it.
     """
 
     n_steps: int
@@ -104,7 +106,6 @@ class Options(NamedTuple):
     saturate: bool = False
     diagnostics: str = "lyapunov"
     block: int = 256
-    remat: bool = False
 
 
 def chunk_length(opts: Options) -> int:
@@ -404,8 +405,7 @@ def rollout_block(shared: Shared, scen: Scenario, ref_table: Array,
     # n_steps / L carries instead of every stage's residuals (no cost in forward mode)
     chunk_body = jax.checkpoint(chunk_body, prevent_cse=False)
     steps = jnp.arange(opts.n_steps, dtype=jnp.int32).reshape(n_chunks, L)
-    body = jax.checkpoint(chunk_body) if opts.remat else chunk_body
-    (carry, acc), saved = jax.lax.scan(body, (carry, acc), steps)
+    (carry, acc), saved = jax.lax.scan(chunk_body, (carry, acc), steps)
     last = jax.vmap(lambda sc, c: _final_record(shared, sc, c, ref_table, opts),
                     in_axes=(0, -1), out_axes=-1)(scen, carry)
     last = jax.tree_util.tree_map(lambda a: a[None], last)

@@ -99,12 +99,12 @@ class Problem:
     def dtype(self) -> Any:
         return np.dtype(self.spec.simulation.dtype)
 
-    def options(self, remat: bool = False) -> fj.Options:
+    def options(self) -> fj.Options:
         s = self.spec.simulation
         n = fj.steps_for(s.t_final, s.dt)
         every = fj.steps_for(s.control_period, s.dt, name="control_period")
         return fj.Options(n_steps=n, control_every=every, saturate=s.saturate,
-                          diagnostics="basic", block=s.block, remat=remat)
+                          diagnostics="basic", block=s.block)
 
     def context(self) -> losses.Context:
         return losses.Context(u_max=tuple(self.cfg.u_max),
@@ -123,15 +123,15 @@ class Problem:
         g = self.gains(theta)
         return jnp.concatenate([g.x.K, g.z.K])
 
-    def _loss_of_gains(self, gains: Any, scen: Any, remat: bool = False) -> tuple[Array, dict]:
+    def _loss_of_gains(self, gains: Any, scen: Any) -> tuple[Array, dict]:
         shared = fj.make_shared(self.cfg, self.spec.simulation.dt, gains=gains,
                                 dtype=self.dtype)
-        metrics, _ = fj.rollout(shared, scen, self.options(remat))
+        metrics, _ = fj.rollout(shared, scen, self.options())
         value, parts = self.loss(metrics, self.context())
         return value, parts
 
-    def _loss_of_theta(self, theta: Array, scen: Any, remat: bool = False) -> tuple:
-        return self._loss_of_gains(self.gains(theta), scen, remat)
+    def _loss_of_theta(self, theta: Array, scen: Any) -> tuple:
+        return self._loss_of_gains(self.gains(theta), scen)
 
     # ---- public ----------------------------------------------------------------------
     def value(self, theta: Any) -> tuple[float, dict[str, float]]:
@@ -166,7 +166,7 @@ class Problem:
         if mode == "reverse":
             def rev(theta: Array, scen: Any) -> tuple:
                 (v, parts), g = jax.value_and_grad(
-                    lambda th: self._loss_of_theta(th, scen, remat=True), has_aux=True)(theta)
+                    lambda th: self._loss_of_theta(th, scen), has_aux=True)(theta)
                 return v, g, parts
             return rev
         if mode == "forward_K":
