@@ -1,0 +1,148 @@
+"""``fasjax sweep``: Monte-Carlo robustness sweeps from a TOML spec.
+
+    fasjax sweep SPEC.toml --out DIR        run, or resume, a sweep
+    fasjax sweep resume DIR                 resume with the spec stored in DIR
+    fasjax sweep merge DIR [OTHER_DIR ...]  join other hosts' folders, then summarise
+    fasjax sweep report DIR                 write summary.json, report.md, figures again
+
+Several hosts: start the same command on every host with ``--coordinator HOST:PORT
+--num-processes N --process-id I`` (or the variables FASJAX_COORDINATOR,
+FASJAX_NUM_PROCESSES, FASJAX_PROCESS_ID; or ``--distributed`` for the cluster detection of
+``jax.distributed.initialize``). Process I computes the chunks i with i % N == I.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from typing import Any
+
+from fasjax.cli import UsageError
+
+ACTIONS = ("merge", "report", "resume")
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("spec", metavar="SPEC.toml | merge | report | resume",
+                        help="the sweep spec to run, or an action on a results folder")
+    parser.add_argument("folders", nargs="*", metavar="DIR",
+                        help="results folder(s) of merge / report / resume")
+    parser.add_argument("--out", metavar="DIR", help="results folder (created, or resumed)")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    parser.add_argument("--no-summary", action="store_true",
+                        help="do not write summary.json, report.md and figures at the end")
+    parser.add_argument("--devices", type=int, metavar="N",
+                        help="use only the first N local devices (default: all)")
+    dist = parser.add_argument_group("several processes or hosts (jax.distributed)")
+    dist.add_argument("--coordinator", metavar="HOST:PORT",
+                      default=os.environ.get("FASJAX_COORDINATOR"),
+                      help="address of process 0 (env FASJAX_COORDINATOR)")
+    dist.add_argument("--num-processes", type=int, metavar="N",
+                      default=_env_int("FASJAX_NUM_PROCESSES"),
+                      help="number of processes (env FASJAX_NUM_PROCESSES)")
+    dist.add_argument("--process-id", type=int, metavar="I",
+                      default=_env_int("FASJAX_PROCESS_ID"),
+                      help="this process, 0..N-1 (env FASJAX_PROCESS_ID)")
+    dist.add_argument("--distributed", action="store_true",
+                      help="call jax.distributed.initialize() with its own cluster detection "
+                           "(SLURM, Open MPI, ...)")
+
+
+def _env_int(name: str) -> int | None:
+    value = os.environ.get(name)
+    if value in (None, ""):
+        return None
+    try:
+        return int(value)
+    except ValueError:
+        raise UsageError(f"{name} must be an integer, got {value!r}") from None
+
+
+def run(args: Any) -> int:
+    from fasjax import sweep
+
+    if args.spec in ACTIONS:
+        if not args.folders:
+            raise UsageError(f"`fasjax sweep {args.spec}` needs a results folder DIR")
+        if args.spec == "resume":
+            if len(args.folders) != 1:
+                raise UsageError("`fasjax sweep resume DIR` takes one folder")
+            spec = sweep.stored_spec(args.folders[0])
+            return _run(spec, args.folders[0], args)
+        if args.spec == "report" and len(args.folders) != 1:
+            raise UsageError("`fasjax sweep report DIR` takes one folder")
+        out, others = args.folders[0], args.folders[1:]
+        spec = sweep.stored_spec(out)
+        copied = sweep.merge_folders(out, others) if others else 0
+        if others:
+            print(f"merged {copied} chunk file(s) into {out}", file=sys.stderr)
+        _enable_precision(spec)
+        sweep.write_summary(out, spec)
+        print(f"wrote {out}/summary.json, {out}/report.md and {out}/figures/")
+        return 0
+    if args.folders:
+        raise UsageError(f"unexpected argument(s) {' '.join(args.folders)}; the results "
+                         "folder is given with --out DIR")
+    if not args.out:
+        raise UsageError("--out DIR is required: the folder for the results")
+    spec = sweep.load_spec(args.spec)
+    return _run(spec, args.out, args)
+
+
+def _enable_precision(spec: Any) -> None:
+    if spec.precision == "float64":
+        import jax
+
+        jax.config.update("jax_enable_x64", True)
+
+
+def _run(spec: Any, out: str, args: Any) -> int:
+    from fasjax.sweep import store
+
+    store.check_folder(out, spec)  # refuse another spec's folder before anything starts
+    _start_distributed(args)
+    _enable_precision(spec)
+    import jax
+
+    from fasjax.sweep import run_sweep
+
+    devices = None
+    if args.devices is not None:
+        local = jax.local_devices()
+        if not 1 <= args.devices <= len(local):
+            raise UsageError(f"--devices must lie in 1..{len(local)}, got {args.devices}")
+        devices = local[:args.devices]
+    res = run_sweep(spec, out, devices=devices, progress=not args.quiet,
+                    summarize=not args.no_summary)
+    rec = res.record
+    rate = rec["rollouts_per_s"]
+    print(f"process {rec['process']}/{rec['processes']}: {len(res.computed)} chunk(s) computed, "
+          f"{len(res.skipped)} already finished"
+          + (f", {rate:.4g} trajectories/s" if rate and res.computed else ""), file=sys.stderr)
+    if res.summary is not None:
+        print(f"wrote {out}/summary.json, {out}/report.md and {out}/figures/")
+    elif not res.complete:
+        print(f"this process finished its share; once every process has finished, run "
+              f"`fasjax sweep merge {out} [OTHER_HOSTS_FOLDERS ...]` (or `fasjax sweep "
+              f"report {out}` on a shared file system)", file=sys.stderr)
+    return 0
+
+
+def _start_distributed(args: Any) -> None:
+    given = [args.coordinator, args.num_processes, args.process_id]
+    if not args.distributed and all(v is None for v in given):
+        return
+    import jax
+
+    if args.distributed and all(v is None for v in given):
+        jax.distributed.initialize()
+        return
+    if any(v is None for v in given):
+        raise UsageError("--coordinator, --num-processes and --process-id go together "
+                         "(or use --distributed for automatic cluster detection)")
+    if args.num_processes < 1 or not 0 <= args.process_id < args.num_processes:
+        raise UsageError(f"--process-id must lie in 0..{args.num_processes - 1} and "
+                         f"--num-processes >= 1, got {args.process_id} of {args.num_processes}")
+    jax.distributed.initialize(coordinator_address=args.coordinator,
+                               num_processes=args.num_processes, process_id=args.process_id)

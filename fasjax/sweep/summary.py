@@ -1,0 +1,184 @@
+"""Statistics of a finished sweep: ``summary.json`` and ``report.md``.
+
+Failed trajectories (``metrics["failed"]``) are left out of every statistic and counted in
+the failure rate, so that no average is ever NaN. The Theorem 1 check is made on the
+trajectories whose disturbance satisfied Assumption 2 along the way (``psi_x_max <= rho1``
+and ``psi_z_max <= rho2``, the bounds of ``[setup] rho``): among them, the fraction whose
+Lyapunov functions stayed inside the envelope of eq. (34) in both channels
+(``theorem1_ratio_x`` and ``theorem1_ratio_z`` <= 1 + ``theorem1_tol``).
+"""
+
+from __future__ import annotations
+
+import pathlib
+from typing import Any
+
+import numpy as np
+
+from .._io import atomic_write_json, atomic_write_text
+from .spec import SweepSpec
+from .store import load_results
+
+SUMMARY_FORMAT = "fasjax-sweep-summary/1"
+#: the error metrics summarised (m)
+ERROR_METRICS: tuple[str, ...] = ("max_abs_ex", "max_abs_ez", "rms_ex", "rms_ez")
+#: further metrics summarised in summary.json
+OTHER_METRICS: tuple[str, ...] = ("max_abs_ex_tail", "max_abs_ez_tail", "peak_u1", "peak_u2",
+                                  "theorem1_ratio_x", "theorem1_ratio_z", "psi_x_max",
+                                  "psi_z_max")
+STATS: tuple[str, ...] = ("mean", "median", "p95", "p99", "max")
+
+
+def statistics(values: np.ndarray) -> dict[str, float | None]:
+    """mean, median, 95th and 99th percentiles (linear interpolation) and max; None for an
+    empty set."""
+    v = np.asarray(values, dtype=np.float64)
+    if v.size == 0:
+        return dict.fromkeys(STATS)
+    return {"mean": float(np.mean(v)), "median": float(np.median(v)),
+            "p95": float(np.percentile(v, 95)), "p99": float(np.percentile(v, 99)),
+            "max": float(np.max(v))}
+
+
+def _rate(mask: np.ndarray, among: np.ndarray) -> float | None:
+    n = int(np.sum(among))
+    return float(np.sum(mask & among)) / n if n else None
+
+
+def controller_summary(metrics: dict[str, np.ndarray], rho: tuple[float, float],
+                       tol: float) -> dict[str, Any]:
+    """The statistics of one controller over a set of trajectories."""
+    failed = np.asarray(metrics["failed"], bool)
+    n = failed.size
+    ok = ~failed
+    # a trajectory that did not fail has finite metrics; guard anyway, never average a NaN
+    finite = np.ones(n, bool)
+    for name in ERROR_METRICS:
+        finite &= np.isfinite(np.asarray(metrics[name], np.float64))
+    nonfinite = ok & ~finite
+    ok &= finite
+    out: dict[str, Any] = {
+        "trajectories": n, "failed": int(np.sum(failed)),
+        "failure_rate": float(np.mean(failed)) if n else None,
+        "nonfinite_unflagged": int(np.sum(nonfinite)), "included": int(np.sum(ok)),
+        "input_bound_violation_rate": _rate(np.asarray(metrics["bound_violation"], bool), ok),
+    }
+    out["metrics"] = {name: statistics(np.asarray(metrics[name])[ok])
+                      for name in ERROR_METRICS + OTHER_METRICS if name in metrics}
+    has_x = "psi_x_max" in metrics
+    a2 = ok & (np.asarray(metrics["psi_z_max"], np.float64) <= rho[1])
+    if has_x:
+        a2 &= np.asarray(metrics["psi_x_max"], np.float64) <= rho[0]
+    inside_z = np.asarray(metrics["theorem1_ratio_z"], np.float64) <= 1.0 + tol
+    inside_x = (np.asarray(metrics["theorem1_ratio_x"], np.float64) <= 1.0 + tol) if has_x \
+        else np.zeros(n, bool)
+    out["theorem1"] = {
+        "assumption2_satisfied": int(np.sum(a2)),
+        "checked_channels": "x and z" if has_x else "z only (diagnostics = 'basic')",
+        "inside_bound_fraction": _rate(inside_x & inside_z if has_x else inside_z, a2),
+        "inside_x_fraction": _rate(inside_x, a2) if has_x else None,
+        "inside_z_fraction": _rate(inside_z, a2),
+        "failed_with_assumption2_so_far": int(np.sum(failed & (
+            np.asarray(metrics["psi_z_max"], np.float64) <= rho[1]) & (
+            (np.asarray(metrics["psi_x_max"], np.float64) <= rho[0]) if has_x else True))),
+    }
+    return out
+
+
+def summarize(spec: SweepSpec, results: dict[str, Any]) -> dict[str, Any]:
+    """The summary dictionary (what summary.json holds) from :func:`load_results` data."""
+    rho = tuple(spec.config(0).rho)
+    tol = spec.theorem1_tol
+    doc: dict[str, Any] = {
+        "format": SUMMARY_FORMAT, "spec_hash": spec.hash, "name": spec.name,
+        "scenarios": spec.n_trajectories, "samples_per_cell": spec.samples,
+        "cells": len(spec.cells), "horizon_s": spec.horizon, "dt_s": spec.dt,
+        "precision": spec.precision, "rho": list(rho), "theorem1_tol": tol,
+        "controllers": {lab: controller_summary(m, rho, tol)
+                        for lab, m in results["metrics"].items()},
+    }
+    if spec.grid:
+        cells = []
+        for i, cell in enumerate(spec.cells):
+            sel = results["cell"] == i
+            cells.append({"cell": i, "values": cell, "controllers": {
+                lab: _cell_summary({k: v[sel] for k, v in m.items()}, rho, tol)
+                for lab, m in results["metrics"].items()}})
+        doc["grid"] = {"axes": [a["axis"] for a in spec.grid], "cells": cells}
+    return doc
+
+
+def _cell_summary(metrics: dict[str, np.ndarray], rho: tuple, tol: float) -> dict[str, Any]:
+    full = controller_summary(metrics, rho, tol)
+    return {"failure_rate": full["failure_rate"],
+            "input_bound_violation_rate": full["input_bound_violation_rate"],
+            "theorem1_inside_fraction": full["theorem1"]["inside_bound_fraction"],
+            **{f"{name}_{s}": full["metrics"][name][s] for name in ERROR_METRICS
+               for s in ("mean", "median", "p95")}}
+
+
+def _fmt(v: Any, pct: bool = False) -> str:
+    if v is None:
+        return "—"
+    return f"{100 * v:.2f} %" if pct else f"{v:.4g}"
+
+
+def report_markdown(spec: SweepSpec, doc: dict[str, Any], figures: list[str]) -> str:
+    """report.md: the headline tables, the Theorem 1 check, grid tables, figure links."""
+    lines = [f"# Sweep report: {spec.name}", "",
+             f"{doc['scenarios']} scenarios ({doc['cells']} cell(s) x {spec.samples}), horizon "
+             f"{spec.horizon:g} s, dt {spec.dt:g} s, {spec.precision}, seed {spec.seed}; "
+             f"spec hash `{spec.hash[:16]}`.", "",
+             "Failed trajectories are excluded from the statistics and counted in the "
+             "failure rate. Input-bound violations are counted among the trajectories that "
+             "did not fail.", "",
+             "| controller | failure rate | input-bound violations | Assumption 2 held | "
+             "inside Theorem 1 bound |", "|---|---|---|---|---|"]
+    for lab, c in doc["controllers"].items():
+        t = c["theorem1"]
+        lines.append(f"| {lab} | {_fmt(c['failure_rate'], True)} ({c['failed']}) | "
+                     f"{_fmt(c['input_bound_violation_rate'], True)} | "
+                     f"{t['assumption2_satisfied']} | {_fmt(t['inside_bound_fraction'], True)} |")
+    lines += ["", f"Assumption 2: psi_x_max <= rho1 = {doc['rho'][0]:g} and psi_z_max <= rho2 "
+              f"= {doc['rho'][1]:g}; inside the bound: theorem1_ratio_x and _z <= 1 + "
+              f"{doc['theorem1_tol']:g} (channels checked: "
+              f"{next(iter(doc['controllers'].values()))['theorem1']['checked_channels']}).",
+              ""]
+    for name in ERROR_METRICS:
+        lines += [f"## {name} (m)", "", "| controller | mean | median | p95 | p99 | max |",
+                  "|---|---|---|---|---|---|"]
+        for lab, c in doc["controllers"].items():
+            s = c["metrics"][name]
+            lines.append(f"| {lab} | " + " | ".join(_fmt(s[k]) for k in STATS) + " |")
+        lines.append("")
+    if "grid" in doc:
+        axes = doc["grid"]["axes"]
+        lines += ["## Grid", "", "| " + " | ".join(axes) + " | controller | failure rate | "
+                  "p95 max_abs_ex | p95 max_abs_ez | inside Theorem 1 |",
+                  "|" + "---|" * (len(axes) + 5)]
+        for cell in doc["grid"]["cells"]:
+            for lab, c in cell["controllers"].items():
+                lines.append("| " + " | ".join(f"{cell['values'][a]:g}" for a in axes) +
+                             f" | {lab} | {_fmt(c['failure_rate'], True)} | "
+                             f"{_fmt(c['max_abs_ex_p95'])} | {_fmt(c['max_abs_ez_p95'])} | "
+                             f"{_fmt(c['theorem1_inside_fraction'], True)} |")
+        lines.append("")
+    if figures:
+        lines += ["## Figures", ""] + [f"![{f}](figures/{f})" for f in figures] + [""]
+    return "\n".join(lines)
+
+
+def write_summary(out: str | pathlib.Path, spec: SweepSpec, *,
+                  figures: bool = True) -> dict[str, Any]:
+    """Write summary.json, report.md and (``figures``) the figures of a finished sweep."""
+    out = pathlib.Path(out)
+    results = load_results(out, spec)
+    doc = summarize(spec, results)
+    names: list[str] = []
+    if figures:
+        from .figures import write_figures
+
+        names = write_figures(out, spec, results)
+    atomic_write_json(out / "summary.json", doc)
+    atomic_write_text(out / "report.md", report_markdown(spec, doc, names))
+    return doc
