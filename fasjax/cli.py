@@ -29,7 +29,10 @@ class UsageError(Exception):
 
 
 def use_all_cpu_cores() -> None:
-    """Give JAX's CPU backend one device per core (must run before JAX initialises)."""
+    """Give JAX's CPU backend one device per core (must run before JAX initialises),
+    unless ``JAX_NUM_CPU_DEVICES`` already says how many."""
+    if os.environ.get("JAX_NUM_CPU_DEVICES"):
+        return
     if "jax" in sys.modules:
         import jax
 
