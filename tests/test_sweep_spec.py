@@ -10,8 +10,7 @@ import pytest
 
 import fasjax as fj
 from fasjax import cli
-from fasjax.sweep import SpecError, draw_chunk, load_spec, parse_spec
-from fasjax.sweep import store
+from fasjax.sweep import SpecError, draw_chunk, load_spec, parse_spec, store
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 BASE = """

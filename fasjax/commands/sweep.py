@@ -68,6 +68,8 @@ def run(args: Any) -> int:
         if args.spec == "resume":
             if len(args.folders) != 1:
                 raise UsageError("`fasjax sweep resume DIR` takes one folder")
+            if _distributed_requested(args):
+                _start_distributed(args)
             spec = sweep.stored_spec(args.folders[0])
             return _run(spec, args.folders[0], args)
         if args.spec == "report" and len(args.folders) != 1:
@@ -86,6 +88,8 @@ def run(args: Any) -> int:
                          "folder is given with --out DIR")
     if not args.out:
         raise UsageError("--out DIR is required: the folder for the results")
+    if _distributed_requested(args):
+        _start_distributed(args)  # before the spec is read: that already touches JAX
     spec = sweep.load_spec(args.spec)
     return _run(spec, args.out, args)
 
@@ -101,7 +105,6 @@ def _run(spec: Any, out: str, args: Any) -> int:
     from fasjax.sweep import store
 
     store.check_folder(out, spec)  # refuse another spec's folder before anything starts
-    _start_distributed(args)
     _enable_precision(spec)
     import jax
 
@@ -129,10 +132,13 @@ def _run(spec: Any, out: str, args: Any) -> int:
     return 0
 
 
+def _distributed_requested(args: Any) -> bool:
+    return args.distributed or any(
+        v is not None for v in (args.coordinator, args.num_processes, args.process_id))
+
+
 def _start_distributed(args: Any) -> None:
     given = [args.coordinator, args.num_processes, args.process_id]
-    if not args.distributed and all(v is None for v in given):
-        return
     import jax
 
     if args.distributed and all(v is None for v in given):

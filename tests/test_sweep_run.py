@@ -1,0 +1,238 @@
+"""Sweeps run from the command line: the same bits on 1 and 4 devices, in two processes
+under jax.distributed, and after SIGKILL and resume; the summary's statistics by hand; the
+metrics against direct rollouts of the same draws."""
+
+import json
+import os
+import pathlib
+import signal
+import socket
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+import fasjax as fj
+from fasjax.controllers import get_controller
+from fasjax.sweep import controller_config, draw_chunk, load_results, parse_spec, run_sweep, store
+from fasjax.sweep.summary import controller_summary
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+# 2 cells x 20 draws, chunks of 8 (the last one short: a padded block), two controllers;
+# "lyapunov" diagnostics (theorem1_ratio_x is the metric that moved by an ulp between
+# device counts when all devices ran one shard_map program)
+SPEC = """
+name = "test"
+samples = 20
+horizon = 0.5
+dt = 0.001
+seed = 7
+chunk_size = 8
+block = 4
+worst = 0
+controllers = ["fas", "fas_nominal"]
+[setup]
+disturbance = "paper"
+[families.sinusoid]
+amplitude = [0.0, 0.05]
+[families.initial_state]
+scale = [0.05, 0.05, 0.02, 0.05, 0.05, 0.0]
+[families.mismatch]
+mass = [0.9, 1.1]
+inertia = [0.009, 0.011]
+[families.sensor_noise]
+sigma = 1e-4
+[grid]
+"sinusoid.frequency" = [1.0, 4.0]
+"""
+
+
+def _env(devices: int, cache: pathlib.Path | None) -> dict:
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("XLA_", "JAX_"))}
+    env.update(PYTHONPATH=str(ROOT), JAX_NUM_CPU_DEVICES=str(devices))
+    if cache is not None:
+        env["JAX_COMPILATION_CACHE_DIR"] = str(cache)
+    return env
+
+
+def _start(spec: pathlib.Path, out: pathlib.Path, cache: pathlib.Path | None, devices: int = 1,
+           extra: tuple = ()) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", "fasjax", "sweep", str(spec), "--out",
+                             str(out), "--quiet", *extra], env=_env(devices, cache),
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def _run(*args, **kwargs) -> None:
+    proc = _start(*args, **kwargs)
+    stdout, stderr = proc.communicate(timeout=300)
+    assert proc.returncode == 0, stderr
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture(scope="module")
+def work(tmp_path_factory):
+    """Four runs of the same spec, started together: 1 device (the reference; it fills the
+    compilation cache the kill test uses), 4 devices, and 2 processes under
+    jax.distributed on 127.0.0.1 with 1 device each."""
+    base = tmp_path_factory.mktemp("sweep")
+    spec = base / "spec.toml"
+    spec.write_text(SPEC)
+    port = _free_port()
+    dist = [("--coordinator", f"127.0.0.1:{port}", "--num-processes", "2", "--process-id",
+             str(i)) for i in range(2)]
+    procs = [_start(spec, base / "ref", base / "cache", devices=1),
+             _start(spec, base / "dev4", None, devices=4),
+             *(_start(spec, base / "dist", None, devices=1, extra=d) for d in dist)]
+    for p in procs:
+        _, err = p.communicate(timeout=400)
+        assert p.returncode == 0, err
+    return base
+
+
+def _assert_same_results(a: pathlib.Path, b: pathlib.Path) -> None:
+    spec = parse_spec(SPEC)
+    for c in range(spec.n_chunks):
+        with np.load(store.chunk_path(a, c), allow_pickle=False) as za, \
+                np.load(store.chunk_path(b, c), allow_pickle=False) as zb:
+            assert za.files == zb.files
+            for k in za.files:
+                assert za[k].dtype == zb[k].dtype
+                assert za[k].tobytes() == zb[k].tobytes(), (c, k)
+    assert (a / "summary.json").read_bytes() == (b / "summary.json").read_bytes()
+
+
+def test_reference_run_is_complete(work):
+    spec = parse_spec(SPEC)
+    res = load_results(work / "ref")
+    assert res["metrics"]["fas"]["max_abs_ex"].shape == (40,)
+    assert (work / "report.md").exists() is False and (work / "ref" / "report.md").exists()
+    summary = json.loads((work / "ref" / "summary.json").read_text())
+    assert summary["spec_hash"] == spec.hash and summary["scenarios"] == 40
+    assert {"ecdf_errors.png", "grid_failure_rate.png"} <= {
+        p.name for p in (work / "ref" / "figures").iterdir()}
+
+
+def test_four_devices_give_the_same_bits(work):
+    record = json.loads((work / "dev4" / "runs" / "process-0000-of-0001.json").read_text())
+    assert len(record["devices"]) == 4
+    _assert_same_results(work / "ref", work / "dev4")
+
+
+def test_two_processes_under_jax_distributed_give_the_same_bits(work):
+    for i in range(2):
+        rec = json.loads((work / "dist" / "runs" / f"process-{i:04d}-of-0002.json").read_text())
+        assert rec["chunks_computed"] == [c for c in range(6) if c % 2 == i]
+    _assert_same_results(work / "ref", work / "dist")  # summary written by the last one
+
+
+def test_sigkill_at_any_moment_then_resume_gives_the_same_bits(work):
+    out = work / "killed"
+    spec = parse_spec(SPEC)
+    proc = _start(work / "spec.toml", out, work / "cache")
+    t0 = time.monotonic()
+    while proc.poll() is None and time.monotonic() - t0 < 120:
+        if out.exists() and any((out / "chunks").glob("chunk-*.npz")):
+            break
+        time.sleep(0.002)
+    proc.send_signal(signal.SIGKILL)
+    proc.communicate()
+    finished = store.finished_chunks(out, spec)
+    assert proc.returncode == -signal.SIGKILL and 1 <= len(finished) < spec.n_chunks
+    # every file under a final name is complete (atomic writes)
+    assert {int(p.stem[6:]) for p in (out / "chunks").glob("chunk-*.npz")} == finished
+    # a left-over temporary and a file damaged after the fact are both recomputed
+    (out / "chunks" / ".chunk-000003.npz.zz.tmp").write_bytes(b"partial")
+    if store.chunk_path(out, 0).exists():
+        data = store.chunk_path(out, 0).read_bytes()
+        store.chunk_path(out, 0).write_bytes(data[:-100])
+    _run(work / "spec.toml", out, work / "cache")
+    assert not list((out / "chunks").glob(".*.tmp"))
+    _assert_same_results(work / "ref", out)
+
+
+def test_summary_statistics_by_hand():
+    rng = np.random.default_rng(0)
+    n = 200
+    ex = rng.permutation(np.arange(1, n + 1, dtype=np.float64)) / 1000.0
+    failed = np.zeros(n, bool)
+    failed[:20] = True
+    ex_nan = ex.copy()
+    ex_nan[:20] = np.nan  # failed trajectories carry whatever their rollouts left
+    kept = np.sort(ex[20:])
+    m = {"max_abs_ex": ex_nan, "max_abs_ez": ex_nan, "rms_ex": ex_nan, "rms_ez": ex_nan,
+         "failed": failed, "bound_violation": np.arange(n) % 4 == 0,
+         "psi_x_max": np.where(np.arange(n) % 2 == 0, 0.1, 0.3),
+         "psi_z_max": np.full(n, 0.01), "theorem1_ratio_x": np.where(np.arange(n) % 3 == 0,
+                                                                     1.0005, 2.0),
+         "theorem1_ratio_z": np.ones(n)}
+    s = controller_summary(m, (0.2, 0.02), 1e-3)
+    assert s["failure_rate"] == 0.1 and s["failed"] == 20 and s["included"] == 180
+    st = s["metrics"]["max_abs_ex"]
+    assert st["mean"] == pytest.approx(kept.sum() / 180, rel=1e-14)
+    assert st["median"] == pytest.approx((kept[89] + kept[90]) / 2, rel=1e-14)
+    h = 0.95 * 179  # linear interpolation between order statistics
+    assert st["p95"] == pytest.approx(kept[int(h)] + (h - int(h)) * (kept[int(h) + 1]
+                                                                      - kept[int(h)]))
+    assert st["max"] == kept[-1] == 0.2
+    i = np.arange(20, n)
+    assert s["input_bound_violation_rate"] == pytest.approx(np.mean(i % 4 == 0))
+    a2 = i[i % 2 == 0]  # psi_x_max = 0.1 <= rho1: Assumption 2 held
+    assert s["theorem1"]["assumption2_satisfied"] == a2.size
+    assert s["theorem1"]["inside_bound_fraction"] == pytest.approx(np.mean(a2 % 3 == 0))
+    empty = controller_summary({k: v[:20] for k, v in m.items()}, (0.2, 0.02), 1e-3)
+    assert empty["failure_rate"] == 1.0 and empty["metrics"]["max_abs_ex"]["mean"] is None
+
+
+def test_metrics_match_direct_rollouts_of_the_same_draws(tmp_path, tmp_path_factory):
+    """In-process API run with a sampled control period (grouped per period) and a tuned
+    controller, against fj.simulate_batch on the same draws."""
+    fj.save_gains(tmp_path / "g.json", x_poles=[-2, -3, -4, -5], z_poles=[-2, -3],
+                  epsilon=1e-4, mu=1.0)
+    text = f"""
+samples = 12
+horizon = 0.06
+chunk_size = 8
+block = 4
+diagnostics = "basic"
+worst = 0
+controllers = ["fas_nominal", {{name = "fas", label = "tuned", gains = "{tmp_path / 'g.json'}"}}]
+[families.control_period]
+values = [0.001, 0.003]
+[families.initial_state]
+scale = [0.05, 0.05, 0.02, 0.0, 0.0, 0.0]
+[families.step]
+onset = [0.0, 0.03]
+[families.gust]
+onset = [0.0, 0.03]
+duration = [0.01, 0.03]
+[families.band_limited]
+components = 3
+"""
+    spec = parse_spec(text)
+    run = run_sweep(spec, tmp_path / "out", progress=False)
+    assert run.complete and run.computed == (0, 1)
+    res = load_results(tmp_path / "out")
+    for c in range(2):
+        draw = draw_chunk(spec, c)
+        start = spec.chunk(c).start
+        rows = np.flatnonzero(draw.control_period == 0.003)  # sample-and-hold at 3 steps
+        part = draw.take(rows)
+        for ctrl in spec.controllers:
+            cfg = controller_config(spec, 0, ctrl, 0.003)
+            direct = fj.simulate_batch(cfg, part.x0s, part.disturbances, t_final=spec.horizon,
+                                       dt=spec.dt, controller=get_controller(ctrl["name"], cfg),
+                                       diagnostics="basic", dtype=np.float32)
+            for name in ("max_abs_ex", "max_abs_ez", "rms_ex", "peak_u2"):
+                np.testing.assert_allclose(res["metrics"][ctrl["label"]][name][start + rows],
+                                           direct.metrics[name], rtol=2e-5, atol=1e-9)
+        assert 0 < rows.size < spec.chunk(c).count  # both periods were drawn
+    for values in res["metrics"]["tuned"].values():
+        assert values.shape == (12,) and np.all(np.isfinite(values))
+    assert run_sweep(spec, tmp_path / "out", progress=False).computed == ()  # all finished
