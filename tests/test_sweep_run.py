@@ -88,8 +88,9 @@ def work(tmp_path_factory):
     dist = [("--coordinator", f"127.0.0.1:{port}", "--num-processes", "2", "--process-id",
              str(i)) for i in range(2)]
     procs = [_start(spec, base / "ref", base / "cache", devices=1),
-             _start(spec, base / "dev4", None, devices=4),
-             *(_start(spec, base / "dist", None, devices=1, extra=d) for d in dist)]
+             _start(spec, base / "dev4", None, devices=4, extra=("--no-figures",)),
+             *(_start(spec, base / "dist", None, devices=1, extra=(*d, "--no-figures"))
+               for d in dist)]
     for p in procs:
         _, err = p.communicate(timeout=400)
         assert p.returncode == 0, err
@@ -132,7 +133,7 @@ def test_two_processes_under_jax_distributed_give_the_same_bits(work):
     _assert_same_results(work / "ref", work / "dist")  # summary written by the last one
 
 
-def test_sigkill_at_any_moment_then_resume_gives_the_same_bits(work):
+def test_sigkill_then_resume_gives_the_same_bits(work):
     out = work / "killed"
     spec = parse_spec(SPEC)
     proc = _start(work / "spec.toml", out, work / "cache")
@@ -152,7 +153,7 @@ def test_sigkill_at_any_moment_then_resume_gives_the_same_bits(work):
     if store.chunk_path(out, 0).exists():
         data = store.chunk_path(out, 0).read_bytes()
         store.chunk_path(out, 0).write_bytes(data[:-100])
-    _run(work / "spec.toml", out, work / "cache")
+    _run(work / "spec.toml", out, work / "cache", extra=("--no-figures",))
     assert not list((out / "chunks").glob(".*.tmp"))
     _assert_same_results(work / "ref", out)
 
@@ -233,6 +234,7 @@ components = 3
                 np.testing.assert_allclose(res["metrics"][ctrl["label"]][name][start + rows],
                                            direct.metrics[name], rtol=2e-5, atol=1e-9)
         assert 0 < rows.size < spec.chunk(c).count  # both periods were drawn
-    for values in res["metrics"]["tuned"].values():
-        assert values.shape == (12,) and np.all(np.isfinite(values))
+    tuned = res["metrics"]["tuned"]
+    assert not np.any(tuned["failed"]) and np.all(np.isfinite(tuned["max_abs_ex"]))
+    assert not np.array_equal(tuned["max_abs_ex"], res["metrics"]["fas_nominal"]["max_abs_ex"])
     assert run_sweep(spec, tmp_path / "out", progress=False).computed == ()  # all finished

@@ -32,6 +32,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     parser.add_argument("--no-summary", action="store_true",
                         help="do not write summary.json, report.md and figures at the end")
+    parser.add_argument("--no-figures", action="store_true",
+                        help="write summary.json and report.md but no figures")
     parser.add_argument("--devices", type=int, metavar="N",
                         help="use only the first N local devices (default: all)")
     dist = parser.add_argument_group("several processes or hosts (jax.distributed)")
@@ -80,7 +82,7 @@ def run(args: Any) -> int:
         if others:
             print(f"merged {copied} chunk file(s) into {out}", file=sys.stderr)
         _enable_precision(spec)
-        sweep.write_summary(out, spec)
+        sweep.write_summary(out, spec, figures=not args.no_figures)
         print(f"wrote {out}/summary.json, {out}/report.md and {out}/figures/")
         return 0
     if args.folders:
@@ -117,7 +119,7 @@ def _run(spec: Any, out: str, args: Any) -> int:
             raise UsageError(f"--devices must lie in 1..{len(local)}, got {args.devices}")
         devices = local[:args.devices]
     res = run_sweep(spec, out, devices=devices, progress=not args.quiet,
-                    summarize=not args.no_summary)
+                    summarize=not args.no_summary, figures=not args.no_figures)
     rec = res.record
     rate = rec["rollouts_per_s"]
     print(f"process {rec['process']}/{rec['processes']}: {len(res.computed)} chunk(s) computed, "

@@ -173,7 +173,8 @@ def _check_precision(spec: SweepSpec) -> None:
 
 def run_sweep(spec: SweepSpec, out: str | pathlib.Path, *, devices: Any = None,
               progress: bool = True, process_index: int | None = None,
-              process_count: int | None = None, summarize: bool = True) -> SweepRun:
+              process_count: int | None = None, summarize: bool = True,
+              figures: bool = True) -> SweepRun:
     """Run (or resume) a sweep into the folder ``out``.
 
     Chunk ``i`` belongs to process ``i % process_count`` (default: ``jax.process_index()``
@@ -186,7 +187,8 @@ def run_sweep(spec: SweepSpec, out: str | pathlib.Path, *, devices: Any = None,
         out: the results folder (created; an existing one must hold this spec's results).
         devices: local devices to use (default: all of them).
         progress: show a progress bar (trajectories per second, ETA) on stderr.
-        summarize: write summary.json, report.md and figures once complete.
+        summarize: write summary.json and report.md once complete, and (``figures``) the
+            figures.
     """
     _check_precision(spec)
     out = pathlib.Path(out)
@@ -233,7 +235,7 @@ def run_sweep(spec: SweepSpec, out: str | pathlib.Path, *, devices: Any = None,
     if complete and summarize:
         from .summary import write_summary
 
-        summary = write_summary(out, spec)
+        summary = write_summary(out, spec, figures=figures)
     return SweepRun(out=out, computed=tuple(computed), skipped=tuple(sorted(done)),
                     complete=complete, record=record, summary=summary)
 
