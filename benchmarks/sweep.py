@@ -35,7 +35,7 @@ precision = "float32"
 seed = 0
 chunk_size = {chunk}
 block = {block}
-diagnostics = "lyapunov"
+diagnostics = "{diagnostics}"
 worst = 0
 controllers = ["fas"]
 [setup]
@@ -83,13 +83,15 @@ def child_bare(spec_path: str) -> None:
                             dtype=np.float32)
     scen = fj.make_scenarios(cfg, x0s, dist, dtype=np.float32)
     opts = rollout_options(spec, cfg)
-    times = []
+    times, cpu = [], []
     for _ in range(2):  # the first call compiles
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         metrics, _ = fj.rollout(shared, scen, opts)
         jax.block_until_ready(metrics)
         times.append(time.perf_counter() - t0)
-    print(json.dumps({"first_s": times[0], "wall_s": times[1], "n": int(x0s.shape[0]),
+        cpu.append(time.process_time() - c0)
+    print(json.dumps({"first_s": times[0], "wall_s": times[1], "cpu_s": cpu[1],
+                      "n": int(x0s.shape[0]),
                       "devices": len(jax.local_devices()), "maxrss_mb": _maxrss_mb()}))
 
 
@@ -111,6 +113,8 @@ def main() -> None:
     p.add_argument("--dt", type=float, default=1e-3, help="s (default 1e-3)")
     p.add_argument("--chunk-size", type=int, help="trajectories per chunk (default 2048)")
     p.add_argument("--block", type=int, help="trajectories per block (default 256)")
+    p.add_argument("--diagnostics", default="lyapunov", choices=("basic", "lyapunov", "full"),
+                   help="metrics computed (default lyapunov: the Theorem 1 check in x too)")
     p.add_argument("--child-sweep", nargs=2, help=argparse.SUPPRESS)
     p.add_argument("--child-bare", help=argparse.SUPPRESS)
     a = p.parse_args()
@@ -129,33 +133,42 @@ def main() -> None:
         for n in (max(samples // 4, chunk), samples):
             specs[n] = tmp / f"spec_{n}.toml"
             specs[n].write_text(SPEC.format(samples=n, horizon=horizon, dt=a.dt, chunk=chunk,
-                                            block=block))
+                                            block=block, diagnostics=a.diagnostics))
         bare = _child(["--child-bare", str(specs[samples])])
         small = _child(["--child-sweep", str(specs[min(specs)]), str(tmp / "small")])
         full = _child(["--child-sweep", str(specs[samples]), str(tmp / "full")])
     rec = full["record"]
-    bare_rate = samples / bare["wall_s"]
-    later = samples - min(chunk, samples)
-    steady_s = full["record"]["wall_s"] - rec["first_chunk_s"]
+    later = samples - min(chunk, samples)  # trajectories after the first chunk
+    bare_rate, bare_cpu_rate = samples / bare["wall_s"], samples / bare["cpu_s"]
+    steady_s = rec["wall_s"] - rec["first_chunk_s"]
+    steady_cpu_s = rec["cpu_s"] - rec["first_chunk_cpu_s"]
     steady_rate = later / steady_s if later and steady_s > 0 else samples / rec["wall_s"]
+    steady_cpu_rate = later / steady_cpu_s if later and steady_cpu_s > 0 else None
     e2e_rate = samples / full["wall_s"]
     fixed_s = full["wall_s"] - samples / steady_rate  # start-up, compile, summary
     million_min = (fixed_s + 1e6 / steady_rate) / 60.0
     overhead = bare_rate / steady_rate - 1.0
+    cpu_overhead = bare_cpu_rate / steady_cpu_rate - 1.0 if steady_cpu_rate else float("nan")
     print(f"fasjax sweep benchmark: {samples} trajectories x {steps} steps ({horizon:g} s, "
-          f"dt {a.dt:g} s, float32, lyapunov diagnostics), {bare['devices']} CPU devices, "
-          f"chunk {chunk}, block {block}")
-    print(f"  bare batched rollout (fj.rollout, shard_map):  {bare_rate:10.1f} traj/s  "
-          f"({bare_rate * steps:.3g} traj-steps/s; compile+run {bare['first_s']:.1f} s)")
-    print(f"  fasjax sweep, steady state (after chunk 1):   {steady_rate:10.1f} traj/s  "
-          f"-> overhead {100 * overhead:+.1f} % (target <= {100 * TARGET_OVERHEAD:.0f} %)")
-    print(f"  fasjax sweep, end to end ({full['wall_s']:.1f} s; start-up, compile, summary "
-          f"{fixed_s:.1f} s): {e2e_rate:.1f} traj/s")
+          f"dt {a.dt:g} s, float32, {a.diagnostics} diagnostics), {bare['devices']} CPU "
+          f"devices, chunk {chunk}, block {block}")
+    print(f"  bare batched rollout (fj.rollout, shard_map):  {bare_rate:9.1f} traj/s "
+          f"({bare_rate * steps:.3g} traj-steps/s; {bare_cpu_rate:.1f} traj per CPU-second)")
+    print(f"  fasjax sweep, steady state (after chunk 1):   {steady_rate:9.1f} traj/s "
+          f"({steady_rate * steps:.3g} traj-steps/s; {steady_cpu_rate or float('nan'):.1f} "
+          f"traj per CPU-second)")
+    print(f"  overhead of chunking and I/O: {100 * overhead:+.1f} % in wall time, "
+          f"{100 * cpu_overhead:+.1f} % in CPU time (target <= {100 * TARGET_OVERHEAD:.0f} %)")
+    print(f"  fasjax sweep end to end: {full['wall_s']:.1f} s = {e2e_rate:.1f} traj/s "
+          f"(start-up, compile and summary {fixed_s:.1f} s)")
     print(f"  peak memory: {min(specs)} traj {small['maxrss_mb']:.0f} MB, {samples} traj "
           f"{full['maxrss_mb']:.0f} MB (target: flat, <= {TARGET_MEMORY_MB} MB); bare rollout "
           f"{bare['maxrss_mb']:.0f} MB")
     print(f"  extrapolated 10^6 trajectories of this length: {million_min:.1f} min "
           f"(target <= {TARGET_MILLION_MIN:.0f} min for 20 s at 1 ms)")
+    if os.getloadavg()[0] > (os.cpu_count() or 1) + 0.5:
+        print(f"  warning: load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores: "
+              "other work shared the machine; compare the CPU-time figures")
 
 
 if __name__ == "__main__":

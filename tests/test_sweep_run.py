@@ -238,3 +238,25 @@ components = 3
     assert not np.any(tuned["failed"]) and np.all(np.isfinite(tuned["max_abs_ex"]))
     assert not np.array_equal(tuned["max_abs_ex"], res["metrics"]["fas_nominal"]["max_abs_ex"])
     assert run_sweep(spec, tmp_path / "out", progress=False).computed == ()  # all finished
+
+
+def test_merge_joins_other_hosts_folders_and_refuses_another_spec(work, tmp_path, capsys):
+    from fasjax import cli
+
+    spec = parse_spec(SPEC)
+    hosts = [tmp_path / "host0", tmp_path / "host1"]
+    for i, host in enumerate(hosts):  # as if each host had computed its share locally
+        (host / "chunks").mkdir(parents=True)
+        (host / "spec.json").write_bytes((work / "ref" / "spec.json").read_bytes())
+        for c in range(i, spec.n_chunks, 2):
+            store.chunk_path(host, c).write_bytes(store.chunk_path(work / "ref", c).read_bytes())
+    with pytest.raises(ValueError, match="4 of 6 chunks are not finished|3 of 6 chunks"):
+        load_results(hosts[0])
+    assert cli.main(["sweep", "merge", str(hosts[0]), str(hosts[1]), "--no-figures"]) == 0
+    assert (hosts[0] / "summary.json").read_bytes() == (work / "ref" / "summary.json").read_bytes()
+    assert cli.main(["sweep", "resume", str(hosts[0]), "--quiet", "--no-figures"]) == 0
+    assert "0 chunk(s) computed, 6 already finished" in capsys.readouterr().err
+    other = tmp_path / "other"
+    store.prepare(other, parse_spec(SPEC.replace("seed = 7", "seed = 8")))
+    assert cli.main(["sweep", "merge", str(hosts[0]), str(other)]) == 2
+    assert "holds another sweep spec" in capsys.readouterr().err

@@ -207,8 +207,8 @@ def run_sweep(spec: SweepSpec, out: str | pathlib.Path, *, devices: Any = None,
     bar = _progress_bar(progress, sum(per_chunk.values()), sum(per_chunk[c] for c in done),
                         pid, n_proc)
     runner = BlockRunner(spec, devices)
-    t0 = time.perf_counter()
-    t_first = None
+    t0, cpu0 = time.perf_counter(), time.process_time()
+    t_first = cpu_first = None
     pending: collections.deque = collections.deque()
     computed: list[int] = []
     try:
@@ -218,9 +218,11 @@ def run_sweep(spec: SweepSpec, out: str | pathlib.Path, *, devices: Any = None,
             if len(pending) >= PIPELINE_DEPTH:
                 _finish(out, spec, runner, pending.popleft(), bar, computed)
                 t_first = t_first or time.perf_counter()
+                cpu_first = cpu_first or time.process_time()
         while pending:
             _finish(out, spec, runner, pending.popleft(), bar, computed)
             t_first = t_first or time.perf_counter()
+            cpu_first = cpu_first or time.process_time()
     except BaseException:
         runner.close(wait=False)
         raise
@@ -229,6 +231,8 @@ def run_sweep(spec: SweepSpec, out: str | pathlib.Path, *, devices: Any = None,
     runner.close()
     wall = time.perf_counter() - t0
     record = _record(spec, devices, pid, n_proc, computed, todo, wall, t_first, t0)
+    record.update(cpu_s=time.process_time() - cpu0,
+                  first_chunk_cpu_s=None if cpu_first is None else cpu_first - cpu0)
     store.write_run_record(out, pid, n_proc, record)
     complete = len(store.finished_chunks(out, spec)) == spec.n_chunks
     summary = None

@@ -108,11 +108,11 @@ def prepare(out: str | os.PathLike, spec: SweepSpec) -> bool:
     """Create (or check, for a resume) the results folder; returns True for a resume."""
     out = pathlib.Path(out)
     resume = check_folder(out, spec)
-    if not resume:
-        if spec.text is not None:
-            atomic_write_text(out / "spec.toml", spec.text)
+    if not resume:  # spec.json first: processes starting together must find it first
         atomic_write_json(out / "spec.json", {"format": RESULTS_FORMAT, "hash": spec.hash,
                                               "spec": spec.data})
+        if spec.text is not None:
+            atomic_write_text(out / "spec.toml", spec.text)
     (out / "chunks").mkdir(parents=True, exist_ok=True)
     return resume
 
@@ -202,17 +202,25 @@ def finished_chunks(out: str | os.PathLike, spec: SweepSpec,
             is not None}
 
 
-def load_results(out: str | os.PathLike, spec: SweepSpec | None = None) -> dict[str, Any]:
+def load_results(out: str | os.PathLike, spec: SweepSpec | None = None, *,
+                 metrics: Iterable[str] | None = None, params: bool = True) -> dict[str, Any]:
     """Every trajectory's metrics, in sweep order.
 
     Returns ``{"cell": (N,), "index": (N,), "metrics": {label: {metric: (N,)}},
-    "params": {name: (N, ...)}}`` with N = cells x samples. Raises ``ValueError`` naming the
-    missing chunks if the sweep is not complete.
+    "params": {name: (N, ...)}}`` with N = cells x samples (only the ``metrics`` named, and
+    no draws unless ``params``: memory for the summary of a large sweep). Raises
+    ``ValueError`` naming the missing chunks if the sweep is not complete.
     """
     spec = stored_spec(out) if spec is None else spec
+    names = expected_metrics(spec) if metrics is None else \
+        tuple(m for m in expected_metrics(spec) if m in set(metrics))
     chunks, missing = [], []
     for i in range(spec.n_chunks):
         arrays = read_chunk(out, spec, i)
+        if arrays is not None:
+            arrays = {k: v for k, v in arrays.items()
+                      if (params or not k.startswith("param__")) and
+                      (not k.startswith("c") or "__" not in k or k.split("__", 1)[1] in names)}
         (missing.append(i) if arrays is None else chunks.append(arrays))
     if missing:
         head = ", ".join(map(str, missing[:8])) + (" ..." if len(missing) > 8 else "")
@@ -225,7 +233,7 @@ def load_results(out: str | os.PathLike, spec: SweepSpec | None = None) -> dict[
         "cell": np.concatenate([np.full(int(c["count"]), int(c["cell"])) for c in chunks]),
         "index": np.concatenate([int(c["start"]) + np.arange(int(c["count"]))
                                  for c in chunks]),
-        "metrics": {lab: {m: cat(metric_key(i, m)) for m in expected_metrics(spec)}
+        "metrics": {lab: {m: cat(metric_key(i, m)) for m in names}
                     for i, lab in enumerate(labels)},
         "params": {k[len("param__"):]: cat(k) for k in chunks[0] if k.startswith("param__")},
     }

@@ -27,6 +27,9 @@ OTHER_METRICS: tuple[str, ...] = ("max_abs_ex_tail", "max_abs_ez_tail", "peak_u1
                                   "theorem1_ratio_x", "theorem1_ratio_z", "psi_x_max",
                                   "psi_z_max")
 STATS: tuple[str, ...] = ("mean", "median", "p95", "p99", "max")
+#: what the summary and the figures read from the chunk files
+SUMMARY_METRICS: tuple[str, ...] = ERROR_METRICS + OTHER_METRICS + (
+    "failed", "t_fail", "bound_violation")
 
 
 def statistics(values: np.ndarray) -> dict[str, float | None]:
@@ -172,7 +175,7 @@ def write_summary(out: str | pathlib.Path, spec: SweepSpec, *,
                   figures: bool = True) -> dict[str, Any]:
     """Write summary.json, report.md and (``figures``) the figures of a finished sweep."""
     out = pathlib.Path(out)
-    results = load_results(out, spec)
+    results = load_results(out, spec, params=False, metrics=SUMMARY_METRICS)
     doc = summarize(spec, results)
     names: list[str] = []
     if figures:
