@@ -84,11 +84,12 @@ def check_folder(out: str | os.PathLike, spec: SweepSpec) -> bool:
     meta = out / "spec.json"
     if not meta.exists():
         used = [p.name for p in out.iterdir() if not _is_ours(p.name)] if out.exists() else []
-        if used:
+        if not used:
+            return False
+        if "spec.json" not in used:  # (it may have appeared meanwhile: another process)
             raise SpecError(f"--out {str(out)!r} is not empty and holds no sweep (no "
                             f"spec.json; found {', '.join(sorted(used)[:3])}); choose an "
                             "empty or new folder")
-        return False
     try:
         stored = json.loads(meta.read_text(encoding="utf-8"))
         stored_hash, stored_spec = stored["hash"], stored["spec"]
