@@ -58,9 +58,10 @@ def _env(devices: int, cache: pathlib.Path | None) -> dict:
 
 
 def _start(spec: pathlib.Path, out: pathlib.Path, cache: pathlib.Path | None, devices: int = 1,
-           extra: tuple = ()) -> subprocess.Popen:
+           extra: tuple = (), env: dict | None = None) -> subprocess.Popen:
     return subprocess.Popen([sys.executable, "-m", "fasjax", "sweep", str(spec), "--out",
-                             str(out), "--quiet", *extra], env=_env(devices, cache),
+                             str(out), "--quiet", *extra], env={**_env(devices, cache),
+                                                                **(env or {})},
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
@@ -85,12 +86,16 @@ def work(tmp_path_factory):
     spec = base / "spec.toml"
     spec.write_text(SPEC)
     port = _free_port()
-    dist = [("--coordinator", f"127.0.0.1:{port}", "--num-processes", "2", "--process-id",
-             str(i)) for i in range(2)]
+    coordinator = f"127.0.0.1:{port}"
     procs = [_start(spec, base / "ref", base / "cache", devices=1),
              _start(spec, base / "dev4", None, devices=4, extra=("--no-figures",)),
-             *(_start(spec, base / "dist", None, devices=1, extra=(*d, "--no-figures"))
-               for d in dist)]
+             # process 0 from flags, process 1 from the environment variables
+             _start(spec, base / "dist", None, extra=("--coordinator", coordinator,
+                                                      "--num-processes", "2", "--process-id",
+                                                      "0", "--no-figures")),
+             _start(spec, base / "dist", None, extra=("--no-figures",),
+                    env={"FASJAX_COORDINATOR": coordinator, "FASJAX_NUM_PROCESSES": "2",
+                         "FASJAX_PROCESS_ID": "1"})]
     for p in procs:
         _, err = p.communicate(timeout=400)
         assert p.returncode == 0, err

@@ -38,13 +38,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="use only the first N local devices (default: all)")
     dist = parser.add_argument_group("several processes or hosts (jax.distributed)")
     dist.add_argument("--coordinator", metavar="HOST:PORT",
-                      default=os.environ.get("FASJAX_COORDINATOR"),
                       help="address of process 0 (env FASJAX_COORDINATOR)")
     dist.add_argument("--num-processes", type=int, metavar="N",
-                      default=_env_int("FASJAX_NUM_PROCESSES"),
                       help="number of processes (env FASJAX_NUM_PROCESSES)")
     dist.add_argument("--process-id", type=int, metavar="I",
-                      default=_env_int("FASJAX_PROCESS_ID"),
                       help="this process, 0..N-1 (env FASJAX_PROCESS_ID)")
     dist.add_argument("--distributed", action="store_true",
                       help="call jax.distributed.initialize() with its own cluster detection "
@@ -61,9 +58,20 @@ def _env_int(name: str) -> int | None:
         raise UsageError(f"{name} must be an integer, got {value!r}") from None
 
 
+def _from_environment(args: Any) -> None:
+    """Fill the distributed options the command line left out from FASJAX_* variables."""
+    if args.coordinator is None:
+        args.coordinator = os.environ.get("FASJAX_COORDINATOR") or None
+    if args.num_processes is None:
+        args.num_processes = _env_int("FASJAX_NUM_PROCESSES")
+    if args.process_id is None:
+        args.process_id = _env_int("FASJAX_PROCESS_ID")
+
+
 def run(args: Any) -> int:
     from fasjax import sweep
 
+    _from_environment(args)
     if args.spec in ACTIONS:
         if not args.folders:
             raise UsageError(f"`fasjax sweep {args.spec}` needs a results folder DIR")
