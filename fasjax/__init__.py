@@ -102,6 +102,6 @@ __all__ = [
     "atomic_write_npz", "atomic_write_text", "load_gains", "save_gains",
 ]
 
-from . import baselines, controllers  # noqa: E402  (they build on the names above)
+from . import baselines, controllers, sweep  # noqa: E402  (they build on the names above)
 
-__all__ += ["baselines", "controllers"]
+__all__ += ["baselines", "controllers", "sweep"]
