@@ -12,6 +12,7 @@ import math
 from typing import Protocol, runtime_checkable
 
 import jax.numpy as jnp
+import numpy as np
 from jax import Array
 from jax.typing import ArrayLike
 
@@ -124,5 +125,6 @@ class SumOf:
 
 def paper_disturbance(amplitude: float = 0.02, frequency: float = math.pi) -> Sinusoid:
     """The disturbance of the paper's Section 5: ``d1 = d2 = d3 = 0.02 sin(pi t)``."""
-    return Sinusoid(amplitude=jnp.full(3, amplitude), frequency=jnp.full(3, frequency),
-                    phase=jnp.zeros(3), bias=jnp.zeros(3))
+    # NumPy leaves: building a Config must not start JAX (jax.distributed needs that)
+    return Sinusoid(amplitude=np.full(3, amplitude), frequency=np.full(3, frequency),
+                    phase=np.zeros(3), bias=np.zeros(3))

@@ -9,6 +9,7 @@ values before anything is compiled and raise ``ValueError`` with a sentence sayi
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import Any
 
 import jax.numpy as jnp
 import numpy as np
@@ -38,20 +39,23 @@ def pole_matrix(poles: ArrayLike) -> Array:
     return jnp.diag(jnp.asarray(poles))
 
 
-def _common(Z: ArrayLike, F: ArrayLike) -> tuple[Array, Array]:
-    Z = jnp.atleast_2d(jnp.asarray(Z))
-    F = jnp.asarray(F)
+def _common(Z: ArrayLike, F: ArrayLike) -> tuple[Any, Any, Any]:
+    """Z as a row and F in a common dtype, with the array module to use: NumPy for NumPy
+    input (the checks that run before anything is traced), jax.numpy otherwise."""
+    xp = np if isinstance(Z, np.ndarray | list | tuple) and isinstance(F, np.ndarray) else jnp
+    Z = xp.atleast_2d(xp.asarray(Z))
+    F = xp.asarray(F)
     dtype = np.promote_types(Z.dtype, F.dtype)
-    return Z.astype(dtype), F.astype(dtype)
+    return Z.astype(dtype), F.astype(dtype), xp
 
 
 def lemma2_V(Z: ArrayLike, F: ArrayLike) -> Array:
     """V(Z, F) = [Z; Z F; ...; Z F^{n-1}] of eq. (24) (r = 1: Z is a row of length n)."""
-    Z, F = _common(Z, F)
+    Z, F, xp = _common(Z, F)
     rows = [Z]
     for _ in range(F.shape[0] - 1):
         rows.append(rows[-1] @ F)
-    return jnp.concatenate(rows, axis=0)
+    return xp.concatenate(rows, axis=0)
 
 
 def lemma2_gains(Z: ArrayLike, F: ArrayLike) -> Array:
@@ -60,7 +64,7 @@ def lemma2_gains(Z: ArrayLike, F: ArrayLike) -> Array:
     For a single-input chain the result does not depend on Z and equals the coefficients of
     the characteristic polynomial of F (lowest order first, leading 1 dropped).
     """
-    Z, F = _common(Z, F)
+    Z, F, _ = _common(Z, F)
     V = lemma2_V(Z, F)
     ZFn = Z @ jnp.linalg.matrix_power(F, F.shape[0])
     # row vector times V^{-1}: solve V^T a^T = -(Z F^n)^T
@@ -262,7 +266,7 @@ def check_poles(name: str, poles: Sequence[complex], n: int, *, need_distinct: b
 
 def check_lemma2_V(name: str, Z: ArrayLike, poles: ArrayLike) -> None:
     """Raise ValueError if det V(Z, F) = 0 (eq. 25) to working precision."""
-    V = np.asarray(lemma2_V(np.asarray(Z, dtype=complex), np.diag(np.asarray(poles, complex))))
+    V = lemma2_V(np.asarray(Z, dtype=complex), np.diag(np.asarray(poles, complex)))
     if not np.isfinite(np.linalg.cond(V)) or np.linalg.cond(V) > 1e12:
         raise ValueError(f"{name}: V(Z, F) of eq. (24) is singular for Z = {tuple(np.real(Z))} "
                          "(eq. 25 needs det V != 0); choose Z with no zero entry")

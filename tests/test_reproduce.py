@@ -83,7 +83,10 @@ def test_summary_validates_against_the_documented_schema(run_dir):
     assert s["t_final"] == T and s["dt"] == 1e-3 and s["mu"] == 1.0
     assert s["p_method"] == "lyapunov" and s["Q"] == "1 I" and s["eq19"] == "corrected"
     np.testing.assert_allclose(s["initial_state"]["value"], ON_REF, atol=1e-15)
-    assert set(summary["cases"]) == {"nominal", "robust", "tuned", "test_copy"}
+    baselines = set(summary["compare"]["baselines"])
+    assert "test_copy" in baselines
+    assert baselines >= set(controllers.controller_names()) - {"fas", "fas_nominal"}
+    assert set(summary["cases"]) == {"nominal", "robust", "tuned"} | baselines
     bad = dict(summary, cases={"robust": summary["cases"]["robust"]})
     with pytest.raises(jsonschema.ValidationError):
         jsonschema.validate(bad, SCHEMA)
