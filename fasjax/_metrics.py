@@ -105,7 +105,8 @@ class Chunk(NamedTuple):
     e_x: (4, L) Delta x and its first three derivatives (true where computed, else zeros).
     e_z: (2, L) Delta z, Delta z'. u_raw, u_app: (2, L) commanded and applied inputs.
     thrust_min: (L,) min(f1, f2) in N. psi_x, psi_z, phi_x: (L,) lumped disturbances.
-    alive: (L,) bool, False after a failure. t: (L,) times in s. tail: (L,) bool.
+    alive: (L,) bool, False after a failure. diag: (L,) bool, where the lyapunov/full
+    diagnostics were computed. t: (L,) times in s. tail: (L,) bool.
     """
 
     e_x: Array
@@ -116,6 +117,7 @@ class Chunk(NamedTuple):
     psi_z: Array
     phi_x: Array
     alive: Array
+    diag: Array
     t: Array
     tail: Array
 
@@ -157,8 +159,8 @@ def accumulate(acc: dict[str, Array], ch: Chunk, u_max: Array, cert: Certificate
     def add(name: str, value: Array, mask: Array = w) -> None:
         out[name] = acc[name] + jnp.sum(jnp.where(mask, value, zero))
 
-    def last(name: str, value: Array) -> None:
-        idx = jnp.max(jnp.where(w, jnp.arange(w.shape[0]), -1))
+    def last(name: str, value: Array, mask: Array = w) -> None:
+        idx = jnp.max(jnp.where(mask, jnp.arange(mask.shape[0]), -1))
         out[name] = jnp.where(idx >= 0, value[jnp.maximum(idx, 0)], acc[name])
 
     mx("max_abs_ex", aex)
@@ -189,16 +191,17 @@ def accumulate(acc: dict[str, Array], ch: Chunk, u_max: Array, cert: Certificate
     mx("theorem1_ratio_z", V_z / env_z)
     mx("psi_z_max", jnp.abs(ch.psi_z))
     if diagnostics in ("lyapunov", "full"):
+        wd = w & ch.diag
         V_x = lyapunov_value(cert.P_x, ch.e_x)
         out["V0_x"] = V0_x = jnp.where(first, V_x[0], acc["V0_x"])
-        mx("V_x_max", V_x)
-        last("V_x_final", V_x)
-        mx("V_x_tail_max", V_x, wt)
+        mx("V_x_max", V_x, wd)
+        last("V_x_final", V_x, wd)
+        mx("V_x_tail_max", V_x, wd & ch.tail)
         env_x = jnp.maximum(theorem1_envelope(V0_x, ch.t, cert.mu, cert.epsilon), floor)
-        mx("theorem1_ratio_x", V_x / env_x)
-        mx("psi_x_max", jnp.abs(ch.psi_x))
+        mx("theorem1_ratio_x", V_x / env_x, wd)
+        mx("psi_x_max", jnp.abs(ch.psi_x), wd)
     if diagnostics == "full":
-        mx("phi_x_max", jnp.abs(ch.phi_x))
+        mx("phi_x_max", jnp.abs(ch.phi_x), w & ch.diag)
     return out
 
 

@@ -94,6 +94,9 @@ class Options(NamedTuple):
         diagnostics: "basic" (errors, inputs, thrusts, failures, V_z), "lyapunov" (adds V_x
             on true derivatives and Assumption 2's x-channel term) or "full" (adds phi_x).
         block: trajectories per block (``lax.map`` over blocks).
+        diagnostics_every: compute the "lyapunov"/"full" diagnostics (one or two forward-mode
+            derivatives of the closed-loop flow, the costly part) only at every n-th step and
+            at the final time; their metrics are then maxima over that grid.
 
     Reverse-mode differentiation always checkpoints each chunk of steps (``jax.checkpoint``):
     the backward pass stores one carry per chunk instead of every stage's residuals, and the
@@ -106,6 +109,7 @@ class Options(NamedTuple):
     saturate: bool = False
     diagnostics: str = "lyapunov"
     block: int = 256
+    diagnostics_every: int = 1
 
 
 def chunk_length(opts: Options) -> int:
@@ -239,10 +243,11 @@ def _rk4(shared: Shared, scen: Scenario, s: Array, c: Any, inst: _Instant, hold:
 
 
 def _record(shared: Shared, scen: Scenario, s: Array, c: Any, t: Array, inst: _Instant,
-            hold: _Hold, alive: Array, opts: Options) -> dict[str, Array]:
+            hold: _Hold, alive: Array, k: Array, opts: Options) -> dict[str, Array]:
     """What one instant contributes to the metrics: state, commanded input, alive flag, d2,
     and (diagnostics) the true x'', x''', x'''' along the closed-loop flow (forward-mode
-    autodiff of the vector field) with Assumption 2's term d1'' + (R1/cos^2 theta) d3."""
+    autodiff of the vector field) with Assumption 2's term d1'' + (R1/cos^2 theta) d3,
+    at every ``diagnostics_every``-th step and at the final time."""
     dist = _disturbance(shared, scen)
     d = dist(t)
     rec = {"s": s, "u_raw": inst.u_raw, "alive": alive, "d2": d[1]}
@@ -258,19 +263,30 @@ def _record(shared: Shared, scen: Scenario, s: Array, c: Any, t: Array, inst: _I
         return (_plant(shared, scen, si, _applied(shared, hold.u_raw, opts), ti),
                 jax.tree_util.tree_map(jnp.zeros_like, ci))
 
-    tangent = (inst.sdot, inst.cdot, jnp.ones((), dtype))
-    s_dd = jax.jvp(flow, (s, c, t), tangent)[1][0]
-    derivs = [inst.sdot[3], s_dd[3]]
-    if opts.diagnostics == "full":
-        def second(si: Array, ci: Any, ti: Array) -> Array:
-            fs, fc = flow(si, ci, ti)
-            return jax.jvp(flow, (si, ci, ti), (fs, fc, jnp.ones_like(ti)))[1][0]
+    def diagnose() -> tuple[Array, Array]:
+        tangent = (inst.sdot, inst.cdot, jnp.ones((), dtype))
+        s_dd = jax.jvp(flow, (s, c, t), tangent)[1][0]
+        derivs = [inst.sdot[3], s_dd[3]]
+        if opts.diagnostics == "full":
+            def second(si: Array, ci: Any, ti: Array) -> Array:
+                fs, fc = flow(si, ci, ti)
+                return jax.jvp(flow, (si, ci, ti), (fs, fc, jnp.ones_like(ti)))[1][0]
 
-        derivs.append(jax.jvp(second, (s, c, t), tangent)[1][3])
-    d1_ddot = time_derivatives(lambda ti: dist(ti)[0], t, 2)[2]
-    # R1 / cos^2(theta) = u1 / cos(theta) for the FAS law (eq. 6), any controller's u1 here
-    rec["psi_x"] = d1_ddot + inst.u_raw[0] * d[2] / jnp.cos(s[2])
-    rec["xd"] = jnp.stack(derivs)
+            derivs.append(jax.jvp(second, (s, c, t), tangent)[1][3])
+        d1_ddot = time_derivatives(lambda ti: dist(ti)[0], t, 2)[2]
+        # R1 / cos^2(theta) = u1 / cos(theta) for the FAS law (eq. 6), any controller's u1
+        psi_x = d1_ddot + inst.u_raw[0] * d[2] / jnp.cos(s[2])
+        return psi_x, jnp.stack(derivs)
+
+    if opts.diagnostics_every > 1:
+        # the predicate depends on the step only, so under vmap this stays a real branch
+        on = (k % opts.diagnostics_every == 0) | (k == opts.n_steps)
+        n_derivs = 3 if opts.diagnostics == "full" else 2
+        rec["psi_x"], rec["xd"] = jax.lax.cond(
+            on, diagnose, lambda: (jnp.zeros((), dtype), jnp.zeros(n_derivs, dtype)))
+        rec["diag"] = jnp.broadcast_to(on, alive.shape)
+    else:
+        rec["psi_x"], rec["xd"] = diagnose()
     return rec
 
 
@@ -298,8 +314,9 @@ def _chunk(shared: Shared, recs: dict[str, Array], t: Array, refs: Array, tail: 
     u_raw = recs["u_raw"].T
     u_app = _applied(shared, recs["u_raw"], opts).T
     f1, f2 = thrusts_from_inputs(u_app.T, shared.nominal_mass, shared.nominal_inertia)
+    diag = recs["diag"] if "diag" in recs else jnp.ones((L,), bool)
     return Chunk(e_x=e_x, e_z=e_z, u_raw=u_raw, thrust_min=jnp.minimum(f1, f2), psi_x=psi_x,
-                 psi_z=recs["d2"], phi_x=phi_x, alive=recs["alive"], t=t, tail=tail)
+                 psi_z=recs["d2"], phi_x=phi_x, alive=recs["alive"], diag=diag, t=t, tail=tail)
 
 
 def _saved(shared: Shared, recs: dict[str, Array], ch: Chunk, opts: Options) -> dict:
@@ -329,7 +346,7 @@ def _step(shared: Shared, scen: Scenario, carry: _Carry, k: Array, ref_table: Ar
     t = _time(k, shared)
     s = jnp.stack(carry.s)
     inst, c, hold = _instant(shared, scen, s, carry, k, ref_table, opts)
-    rec = _record(shared, scen, s, carry.c, t, inst, hold, carry.alive, opts)
+    rec = _record(shared, scen, s, carry.c, t, inst, hold, carry.alive, k, opts)
     s_new, c_new = _rk4(shared, scen, s, c, inst, hold, k, ref_table, opts)
     # A law singular at the step's start (its safe denominators kept every stage finite)
     # poisons the end state; a singularity reached inside the step shows at the next start.
@@ -358,7 +375,8 @@ def _final_record(shared: Shared, scen: Scenario, carry: _Carry, ref_table: Arra
     k = jnp.asarray(opts.n_steps, jnp.int32)
     s = jnp.stack(carry.s)
     inst, _, hold = _instant(shared, scen, s, carry, k, ref_table, opts)
-    return _record(shared, scen, s, carry.c, _time(k, shared), inst, hold, carry.alive, opts)
+    return _record(shared, scen, s, carry.c, _time(k, shared), inst, hold, carry.alive, k,
+                   opts)
 
 
 def rollout_block(shared: Shared, scen: Scenario, ref_table: Array,

@@ -204,7 +204,7 @@ def rollout(shared: Shared, scen: Scenario, options: Options,
 
 
 def _options(cfg: Config, dt: float, t_final: float, save_every: int, diagnostics: str,
-             block: int, keep: bool) -> Options:
+             block: int, keep: bool, diagnostics_every: int = 1) -> Options:
     n = steps_for(t_final, dt)
     if diagnostics not in DIAGNOSTICS:
         raise ValueError(f"diagnostics must be one of {DIAGNOSTICS}, got {diagnostics!r}")
@@ -214,9 +214,13 @@ def _options(cfg: Config, dt: float, t_final: float, save_every: int, diagnostic
         raise ValueError(f"save_every = {save_every} must divide the number of steps {n}")
     if not isinstance(block, int | np.integer) or block < 1:
         raise ValueError(f"block must be a positive integer, got {block!r}")
+    if not isinstance(diagnostics_every, int | np.integer) or diagnostics_every < 1:
+        raise ValueError(f"diagnostics_every must be a positive integer, got "
+                         f"{diagnostics_every!r}")
     return Options(n_steps=n, save_every=int(save_every) if keep else 0,
                    control_every=control_steps(cfg, dt), saturate=cfg.saturate,
-                   diagnostics=diagnostics, block=int(block))
+                   diagnostics=diagnostics, block=int(block),
+                   diagnostics_every=int(diagnostics_every))
 
 
 def simulate(cfg: Config, x0: Any, t_final: float = 20.0, dt: float = 1e-3, *,
@@ -265,8 +269,8 @@ def _reference_samples(cfg: Config, time: np.ndarray, dtype: Any) -> np.ndarray:
 def simulate_batch(cfg: Config, x0s: Any, disturbances: Any = None, *, t_final: float = 20.0,
                    dt: float = 1e-3, plants: Any = None, sensors: Any = None,
                    controller: Any = None, metrics_only: bool = True, save_every: int = 1,
-                   diagnostics: str = "lyapunov", block: int = 256, devices: Any = None,
-                   dtype: Any = None) -> BatchResult:
+                   diagnostics: str = "lyapunov", diagnostics_every: int = 1,
+                   block: int = 256, devices: Any = None, dtype: Any = None) -> BatchResult:
     """Simulate a batch of closed loops, one per row of ``x0s`` (B, 6).
 
     The batch is sharded over ``devices`` (default: all local devices; on the CPU set
@@ -279,10 +283,14 @@ def simulate_batch(cfg: Config, x0s: Any, disturbances: Any = None, *, t_final: 
             ``cfg.disturbance`` everywhere.
         plants: a :class:`PlantParams` with (B,) leaves for model mismatch, or None.
         sensors: a sensor pytree with (B, ...) leaves (measurement noise), or None.
+        diagnostics_every: evaluate the "lyapunov"/"full" diagnostics every n-th step only
+            (the V_x, Theorem 1 x-ratio, psi_x and phi_x metrics become maxima over that grid);
+            n = 10 makes "lyapunov" cost little more than "basic".
     """
     x0a = np.asarray(x0s, dtype=float)
     dtype = resolve_dtype(x0s, dtype)
-    opts = _options(cfg, dt, t_final, save_every, diagnostics, block, keep=not metrics_only)
+    opts = _options(cfg, dt, t_final, save_every, diagnostics, block, keep=not metrics_only,
+                    diagnostics_every=diagnostics_every)
     shared = make_shared(cfg, dt, controller=controller, dtype=dtype)
     scen = make_scenarios(cfg, x0a, disturbances, plants=plants, sensors=sensors, dtype=dtype)
     metrics, traj = rollout(shared, scen, opts, devices=devices)

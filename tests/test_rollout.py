@@ -187,3 +187,18 @@ def test_model_mismatch_is_simulated_with_true_parameters():
     b = fj.simulate(heavy, x0, t_final=2.0, dt=1e-3, save_every=10)
     assert a.metrics["max_abs_ez"] < 1e-6
     assert b.metrics["max_abs_ez"] > 1e-2  # too little thrust for the heavier vehicle
+
+
+def test_sparse_diagnostics_are_the_maxima_over_their_grid():
+    cfg = fj.paper_setup()
+    full = fj.simulate(cfg, X0, t_final=2.0, dt=1e-3, save_every=1, diagnostics="lyapunov")
+    sparse = fj.simulate_batch(cfg, X0[None], t_final=2.0, dt=1e-3, diagnostics="lyapunov",
+                               diagnostics_every=10).metrics
+    grid = slice(None, None, 10)
+    assert sparse["V_x_max"][0] == pytest.approx(np.max(full["V_x"][grid]), rel=1e-5)
+    assert sparse["psi_x_max"][0] == pytest.approx(np.max(np.abs(full["psi_x"][grid])),
+                                                   rel=1e-5)
+    assert sparse["V_x_final"][0] == pytest.approx(full["V_x"][-1], rel=1e-5)
+    # the state-only metrics do not depend on it
+    assert sparse["max_abs_ex"][0] == pytest.approx(full.metrics["max_abs_ex"], rel=1e-6)
+    assert sparse["V_z_max"][0] == pytest.approx(full.metrics["V_z_max"], rel=1e-6)
