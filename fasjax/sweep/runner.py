@@ -58,7 +58,8 @@ def rollout_options(spec: SweepSpec, cfg: Config) -> Options:
     every = 0 if cfg.control_period is None else steps_for(cfg.control_period, spec.dt,
                                                            name="control_period")
     return Options(n_steps=spec.n_steps, save_every=0, control_every=every,
-                   saturate=cfg.saturate, diagnostics=spec.diagnostics, block=spec.block)
+                   saturate=cfg.saturate, diagnostics=spec.diagnostics, block=spec.block,
+                   diagnostics_every=spec.diagnostics_every)
 
 
 class BlockRunner:

@@ -266,6 +266,7 @@ def normalise(raw: Mapping[str, Any], base_dir: str | pathlib.Path = ".") -> dic
     if g["diagnostics"] not in DIAGNOSTICS:
         raise SpecError(f"diagnostics must be one of {DIAGNOSTICS}, got {g['diagnostics']!r}")
     out["diagnostics"] = g["diagnostics"]
+    out["diagnostics_every"] = _integer("diagnostics_every", g["diagnostics_every"])
     out["theorem1_tol"] = _number("theorem1_tol", g["theorem1_tol"])
     _signed("theorem1_tol", [out["theorem1_tol"]], "nonneg", "relative")
     out["worst"] = _integer("worst", g["worst"], low=0)
