@@ -36,6 +36,7 @@ seed = 0
 chunk_size = {chunk}
 block = {block}
 diagnostics = "{diagnostics}"
+diagnostics_every = {diagnostics_every}
 worst = 0
 controllers = ["fas"]
 [setup]
@@ -113,6 +114,8 @@ def main() -> None:
     p.add_argument("--dt", type=float, default=1e-3, help="s (default 1e-3)")
     p.add_argument("--chunk-size", type=int, help="trajectories per chunk (default 2048)")
     p.add_argument("--block", type=int, help="trajectories per block (default 256)")
+    p.add_argument("--diagnostics-every", type=int, default=10,
+                   help="x-channel diagnostics every n-th step (default 10, as the example spec)")
     p.add_argument("--diagnostics", default="lyapunov", choices=("basic", "lyapunov", "full"),
                    help="metrics computed (default lyapunov: the Theorem 1 check in x too)")
     p.add_argument("--child-sweep", nargs=2, help=argparse.SUPPRESS)
@@ -133,7 +136,8 @@ def main() -> None:
         for n in (max(samples // 4, chunk), samples):
             specs[n] = tmp / f"spec_{n}.toml"
             specs[n].write_text(SPEC.format(samples=n, horizon=horizon, dt=a.dt, chunk=chunk,
-                                            block=block, diagnostics=a.diagnostics))
+                                            block=block, diagnostics=a.diagnostics,
+                                            diagnostics_every=a.diagnostics_every))
         bare = _child(["--child-bare", str(specs[samples])])
         small = _child(["--child-sweep", str(specs[min(specs)]), str(tmp / "small")])
         full = _child(["--child-sweep", str(specs[samples]), str(tmp / "full")])
@@ -150,7 +154,8 @@ def main() -> None:
     overhead = bare_rate / steady_rate - 1.0
     cpu_overhead = bare_cpu_rate / steady_cpu_rate - 1.0 if steady_cpu_rate else float("nan")
     print(f"fasjax sweep benchmark: {samples} trajectories x {steps} steps ({horizon:g} s, "
-          f"dt {a.dt:g} s, float32, {a.diagnostics} diagnostics), {bare['devices']} CPU "
+          f"dt {a.dt:g} s, float32, {a.diagnostics} diagnostics every {a.diagnostics_every} "
+          f"steps), {bare['devices']} CPU "
           f"devices, chunk {chunk}, block {block}")
     print(f"  bare batched rollout (fj.rollout, shard_map):  {bare_rate:9.1f} traj/s "
           f"({bare_rate * steps:.3g} traj-steps/s; {bare_cpu_rate:.1f} traj per CPU-second)")

@@ -18,6 +18,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax import Array
 
+from ._math import sincos
 from ._pytree import pytree_dataclass, static
 from ._reference import reference_derivatives
 
@@ -171,7 +172,7 @@ def fas_law(y: Array, ref: Array, Kx: Array, Kz: Array, gravity: Array, *,
     """
     x, z, theta, x_dot, z_dot, theta_dot = (y[i] for i in range(6))
     x_ref, z_ref = ref[0], ref[1]
-    sin_t, cos_t = jnp.sin(theta), jnp.cos(theta)
+    sin_t, cos_t = sincos(theta)
     ez = (z - z_ref[0], z_dot - z_ref[1])
     R1 = r1_eq7(gravity, z_ref, ez, Kz)
     ok_cos = cos_t > cos_min

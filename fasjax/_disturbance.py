@@ -16,6 +16,7 @@ import numpy as np
 from jax import Array
 from jax.typing import ArrayLike
 
+from ._math import cos, sin
 from ._pytree import pytree_dataclass
 
 
@@ -52,7 +53,7 @@ class Sinusoid:
 
     def __call__(self, t: Array) -> Array:
         amp = jnp.broadcast_to(jnp.asarray(self.amplitude), (3,))
-        return amp * jnp.sin(self.frequency * t + self.phase) + self.bias
+        return amp * sin(self.frequency * t + self.phase) + self.bias
 
 
 @pytree_dataclass
@@ -89,7 +90,7 @@ class Gust:
     def __call__(self, t: Array) -> Array:
         tau = (t - self.onset) / self.duration
         inside = (tau >= 0.0) & (tau <= 1.0)
-        shape = 0.5 * (1.0 - jnp.cos(2.0 * math.pi * jnp.clip(tau, 0.0, 1.0)))
+        shape = 0.5 * (1.0 - cos(2.0 * math.pi * jnp.clip(tau, 0.0, 1.0)))
         size = jnp.broadcast_to(jnp.asarray(self.size), (3,))
         return jnp.where(inside, size * shape, jnp.zeros_like(size))
 
@@ -107,7 +108,7 @@ class BandLimited:
     phase: ArrayLike
 
     def __call__(self, t: Array) -> Array:
-        return jnp.sum(self.amplitude * jnp.sin(self.frequency * t + self.phase), axis=-1)
+        return jnp.sum(self.amplitude * sin(self.frequency * t + self.phase), axis=-1)
 
 
 @pytree_dataclass

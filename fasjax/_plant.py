@@ -11,6 +11,7 @@ import jax.numpy as jnp
 from jax import Array
 from jax.typing import ArrayLike
 
+from ._math import sincos
 from ._pytree import pytree_dataclass
 
 STATE_NAMES: tuple[str, ...] = ("x", "z", "theta", "xdot", "zdot", "thetadot")
@@ -59,26 +60,26 @@ def plant_rhs_thrusts(state: Array, f1: Array, f2: Array, d: Array,
     ``xddot = (f1+f2)/m sin(theta) + d1``, ``zddot = (f1+f2)/m cos(theta) - g + d2``,
     ``thetaddot = (f2-f1)/J + d3``. ``plant`` holds the *true* mass, inertia and gravity.
     """
-    theta = state[2]
+    sin_t, cos_t = sincos(state[2])
     a_thrust = (f1 + f2) / plant.mass
     return jnp.stack([
         state[3],
         state[4],
         state[5],
-        a_thrust * jnp.sin(theta) + d[0],
-        a_thrust * jnp.cos(theta) - plant.gravity + d[1],
+        a_thrust * sin_t + d[0],
+        a_thrust * cos_t - plant.gravity + d[1],
         (f2 - f1) / plant.inertia + d[2],
     ])
 
 
 def plant_rhs(state: Array, u: Array, d: Array, gravity: ArrayLike) -> Array:
     """Time derivative of the state under normalised inputs u = (u1, u2): equation (2)."""
-    theta = state[2]
+    sin_t, cos_t = sincos(state[2])
     return jnp.stack([
         state[3],
         state[4],
         state[5],
-        u[0] * jnp.sin(theta) + d[0],
-        u[0] * jnp.cos(theta) - gravity + d[1],
+        u[0] * sin_t + d[0],
+        u[0] * cos_t - gravity + d[1],
         u[1] + d[2],
     ])

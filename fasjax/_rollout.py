@@ -21,6 +21,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 from jax import Array
+from jax._src import core as jax_core  # trace_state_clean: no public equivalent
 from jax.sharding import Mesh, PartitionSpec
 
 from ._controller import ControlOutput
@@ -391,9 +392,12 @@ def rollout_block(shared: Shared, scen: Scenario, ref_table: Array,
     half = opts.n_steps // 2
     dtype = scen.x0.dtype
     # batch-last carry: vmap with axis -1 for everything the scans carry
-    carry, acc = jax.vmap(lambda sc: _init(shared, sc, opts), out_axes=-1)(scen)
+    # the per-trajectory parameters too: (..., batch), so that a disturbance's three
+    # channels are three contiguous rows rather than a strided (batch, 3) array
+    scen = jax.tree_util.tree_map(lambda a: jnp.moveaxis(a, 0, -1), scen)
+    carry, acc = jax.vmap(lambda sc: _init(shared, sc, opts), in_axes=-1, out_axes=-1)(scen)
     v_step = jax.vmap(lambda sc, c, k: _step(shared, sc, c, k, ref_table, opts),
-                      in_axes=(0, -1, None), out_axes=-1)
+                      in_axes=(-1, -1, None), out_axes=-1)
 
     def reduce(acc: dict, recs: dict, ks: Array, save: bool) -> tuple[dict, dict]:
         t = ks.astype(dtype) * shared.dt
@@ -425,7 +429,7 @@ def rollout_block(shared: Shared, scen: Scenario, ref_table: Array,
     steps = jnp.arange(opts.n_steps, dtype=jnp.int32).reshape(n_chunks, L)
     (carry, acc), saved = jax.lax.scan(chunk_body, (carry, acc), steps)
     last = jax.vmap(lambda sc, c: _final_record(shared, sc, c, ref_table, opts),
-                    in_axes=(0, -1), out_axes=-1)(scen, carry)
+                    in_axes=(-1, -1), out_axes=-1)(scen, carry)
     last = jax.tree_util.tree_map(lambda a: a[None], last)
     k_end = jnp.full((1,), opts.n_steps, jnp.int32)
     acc, saved_last = reduce(acc, last, k_end, bool(opts.save_every))
@@ -479,7 +483,30 @@ def _run(shared: Shared, scen: Scenario, opts: Options,
     return jax.tree_util.tree_map(merge, out)
 
 
-run_batch = jax.jit(_run, static_argnames=("opts", "devices"))
+#: XLA CPU options for the rollout: fast-math reassociation and contraction only, with NaNs,
+#: infinities, division and library functions honoured (the failure checks compare against
+#: NaN). Measured: with per-trajectory disturbances the default options leave XLA's CPU code
+#: about 3x slower; these restore the speed of a shared disturbance. Other backends ignore
+#: the xla_cpu_* options.
+CPU_COMPILER_OPTIONS: dict[str, bool] = {
+    "xla_cpu_enable_fast_math": True,
+    "xla_cpu_fast_math_honor_nans": True,
+    "xla_cpu_fast_math_honor_infs": True,
+    "xla_cpu_fast_math_honor_division": True,
+    "xla_cpu_fast_math_honor_functions": True,
+}
+
+_run_top = jax.jit(_run, static_argnames=("opts", "devices"),
+                   compiler_options=CPU_COMPILER_OPTIONS)
+_run_nested = jax.jit(_run, static_argnames=("opts", "devices"))
+
+
+def run_batch(shared: Shared, scen: Scenario, opts: Options,
+              devices: tuple[Any, ...]) -> tuple[dict, dict]:
+    """The compiled batched rollout; compiler options apply only to a top-level call, so
+    inside another transformation (grad, jacfwd, an enclosing jit) the plain one is used."""
+    fn = _run_top if jax_core.trace_state_clean() else _run_nested
+    return fn(shared, scen, opts, devices)
 
 
 def no_disturbance_if_none(disturbance: Any) -> Any:

@@ -2,7 +2,7 @@
 
 Each command lives in ``fasjax/commands/<name>.py`` and offers ``add_arguments(parser)`` and
 ``run(args) -> int``. A user's mistake ends with a one-line message and exit status 2, never
-a traceback.
+a traceback (set ``FASJAX_DEBUG=1`` to see the traceback anyway).
 """
 
 from __future__ import annotations
@@ -96,7 +96,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         return int(args._run(args) or 0)
     except (UsageError, ValueError, TypeError, FileNotFoundError, PermissionError) as exc:
-        if isinstance(exc, TypeError | ValueError) and not _from_user_input(exc):
+        if os.environ.get("FASJAX_DEBUG") or (
+                isinstance(exc, TypeError | ValueError) and not _from_user_input(exc)):
             raise
         print(f"fasjax {args.command}: error: {exc}", file=sys.stderr)
         return 2

@@ -1,4 +1,9 @@
-"""Sharding the batch over several devices changes nothing in the results."""
+"""Sharding the batch over several devices changes the results by rounding at most.
+
+The rollout is compiled with reassociation allowed (``CPU_COMPILER_OPTIONS``), so programs
+for different device counts may round differently in the last bit; ``fasjax sweep`` runs the
+same per-block program on every device and is bit-identical (its own tests check that).
+"""
 
 import os
 import pathlib
@@ -40,4 +45,7 @@ def test_results_do_not_depend_on_the_number_of_devices(tmp_path):
     three = _run(3, tmp_path / "three.npz")
     assert int(one.pop("n_dev")) == 1 and int(three.pop("n_dev")) == 3
     for k in one:
-        np.testing.assert_array_equal(one[k], three[k], err_msg=k)
+        if one[k].dtype == bool:
+            np.testing.assert_array_equal(one[k], three[k], err_msg=k)
+        else:  # float32: a few ulp
+            np.testing.assert_allclose(one[k], three[k], rtol=1e-6, atol=1e-12, err_msg=k)

@@ -1,0 +1,68 @@
+"""Vectorisable sine and cosine for the rollout's inner loop.
+
+XLA's CPU ``sin``/``cos`` cost about 2 ns per element, five times a polynomial, and the
+closed loop evaluates some thirty of them per trajectory-step: about half of the rollout's
+time. These versions reduce the argument by the nearest multiple of 2 pi (Cody-Waite, 2 pi
+split in three parts) and evaluate Taylor polynomials on [-pi, pi] of a degree chosen for the
+dtype: errors of a few ulp for |x| up to ~1e4 (the tests compare them with NumPy's).
+
+There are deliberately no quadrant branches: the compiler may duplicate the reduction into
+several fused loops and round a tie differently in each; with one polynomial valid a little
+beyond [-pi, pi], either choice of the multiple gives the same value. The functions are
+ordinary jax.numpy code, so they differentiate (the derivatives are those of the
+polynomials, equally accurate) and batch like any other operation.
+"""
+
+from __future__ import annotations
+
+import math
+
+import jax.numpy as jnp
+from jax import Array
+from jax.typing import ArrayLike
+
+# 2 pi = P1 + P2 + P3, P1 and P2 with few significant bits so that k * P1 and k * P2 are exact
+# for the |k| that occur (float64: 2 x fdlibm's pi/2 split; float32: 9 and 12 bits)
+_SPLIT = {
+    "float64": (6.28318530693650245667, 2.43084020252158639064e-10,
+                8.08906499484466582320e-21),
+    "float32": (6.28125, 1.9354820251464844e-3, -1.748455600074497e-7),
+}
+#: Taylor terms: the first omitted one, at |r| = pi + 0.01, is below 1/100 of the dtype's eps
+_N_TERMS = {"float64": 15, "float32": 10}
+
+
+def _taylor(r2: Array, n: int, odd: bool) -> Array:
+    """sum_k (-1)^k r^(2k) / (2k + odd)!, k = 0..n-1 (Horner in r^2)."""
+    coeffs = [(-1.0) ** k / math.factorial(2 * k + (1 if odd else 0)) for k in range(n)]
+    acc = jnp.full_like(r2, coeffs[-1])
+    for c in reversed(coeffs[:-1]):
+        acc = acc * r2 + c
+    return acc
+
+
+def _reduce(x: Array) -> tuple[Array, str]:
+    name = "float64" if x.dtype == jnp.float64 else "float32"
+    p1, p2, p3 = _SPLIT[name]
+    k = jnp.round(x * (1.0 / (2.0 * math.pi)))
+    return ((x - k * p1) - k * p2) - k * p3, name
+
+
+def sincos(x: ArrayLike) -> tuple[Array, Array]:
+    """(sin x, cos x) for real x (radians)."""
+    r, name = _reduce(jnp.asarray(x))
+    r2 = r * r
+    n = _N_TERMS[name]
+    return r * _taylor(r2, n, odd=True), _taylor(r2, n, odd=False)
+
+
+def sin(x: ArrayLike) -> Array:
+    """sin x (radians), see :func:`sincos`."""
+    r, name = _reduce(jnp.asarray(x))
+    return r * _taylor(r * r, _N_TERMS[name], odd=True)
+
+
+def cos(x: ArrayLike) -> Array:
+    """cos x (radians), see :func:`sincos`."""
+    r, name = _reduce(jnp.asarray(x))
+    return _taylor(r * r, _N_TERMS[name], odd=False)
