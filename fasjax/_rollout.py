@@ -356,14 +356,16 @@ def _step(shared: Shared, scen: Scenario, carry: _Carry, k: Array, ref_table: Ar
     rec = _record(shared, scen, s, carry.c, t, inst, hold, carry.alive, k, opts)
     s_new, c_new = _rk4(shared, scen, s, c, inst, hold, k, ref_table, opts)
     # A law singular at the step's start (its safe denominators kept every stage finite)
-    # poisons the end state; a singularity reached inside the step shows at the next start.
-    # |.| < limit is False for NaN and inf, so one check catches both and divergence. The
-    # poison enters after the last stage, so no NaN meets a zero cotangent: gradients stay
-    # finite in reverse mode too.
+    # fails the trajectory at this step; a singularity reached inside the step shows at the
+    # next start. |.| < limit is False for NaN and inf, so one check catches both and
+    # divergence. The law never writes NaN into the state, so gradients stay finite in
+    # reverse mode too.
     # Component by component: the state travels as six flat rows, and a where over the
-    # stacked (6,) state makes vmap transpose it to (batch, 6) and back every step.
-    rows = [jnp.where(inst.valid, s_new[i], jnp.nan) for i in range(6)]
-    ok = jnp.abs(rows[2]) < shared.theta_limit
+    # stacked (6,) state makes vmap transpose it to (batch, 6) and back every step. The
+    # validity flag enters once, in ``ok``: applied to each row it had XLA recompute the
+    # law's singularity test (a cosine polynomial) in each of the six row updates.
+    rows = [s_new[i] for i in range(6)]
+    ok = inst.valid & (jnp.abs(rows[2]) < shared.theta_limit)
     for r in rows:
         ok = ok & (jnp.abs(r) < shared.divergence_limit)
     for leaf in jax.tree_util.tree_leaves(c_new):
