@@ -504,17 +504,22 @@ def _run(shared: Shared, scen: Scenario, opts: Options,
     return jax.tree_util.tree_map(merge, out)
 
 
-#: XLA CPU options for the rollout: fast-math reassociation and contraction only, with NaNs,
-#: infinities, division and library functions honoured (the failure checks compare against
-#: NaN). Measured: with per-trajectory disturbances the default options leave XLA's CPU code
-#: about 3x slower; these restore the speed of a shared disturbance. Other backends ignore
-#: the xla_cpu_* options.
-CPU_COMPILER_OPTIONS: dict[str, bool] = {
+#: XLA CPU options for the rollout: fast-math reassociation, contraction and reciprocal
+#: multiplication (``x/y`` may become ``x * (1/y)`` where several quotients share a
+#: denominator, one more rounding), with NaNs, infinities and library functions honoured (the
+#: failure checks compare against NaN); and 512-bit vectors where the CPU has them (LLVM's
+#: default is 256, a hedge against the clock drop of early AVX-512 parts; it is only a
+#: preference, so CPUs without AVX-512 keep their widest vectors). Measured on this 2-core
+#: AVX-512 host, B = 10^4, 20 s: 8.3e7 -> 9.6e7 trajectory-steps/s, of which 512-bit vectors
+#: about +12 % and reciprocals about +3 %; with per-trajectory disturbances the default
+#: options leave XLA's CPU code about 3x slower. Other backends ignore the xla_cpu_* options.
+CPU_COMPILER_OPTIONS: dict[str, bool | int] = {
     "xla_cpu_enable_fast_math": True,
     "xla_cpu_fast_math_honor_nans": True,
     "xla_cpu_fast_math_honor_infs": True,
-    "xla_cpu_fast_math_honor_division": True,
+    "xla_cpu_fast_math_honor_division": False,
     "xla_cpu_fast_math_honor_functions": True,
+    "xla_cpu_prefer_vector_width": 512,
 }
 
 _run_top = jax.jit(_run, static_argnames=("opts", "devices"),
