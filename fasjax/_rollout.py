@@ -371,7 +371,8 @@ def _step(shared: Shared, scen: Scenario, carry: _Carry, k: Array, ref_table: Ar
     for leaf in jax.tree_util.tree_leaves(c_new):
         ok = ok & jnp.all(jnp.isfinite(leaf))
     alive = carry.alive & ok
-    t_fail = jnp.where(carry.alive & ~ok, t + shared.dt, carry.t_fail)
+    # from alive, not ok: XLA would recompute ok (every row's update) for each consumer
+    t_fail = jnp.where(carry.alive & ~alive, t + shared.dt, carry.t_fail)
 
     def keep(new: Any, old: Any) -> Any:
         return jax.tree_util.tree_map(lambda a, b: jnp.where(alive, a, b), new, old)
