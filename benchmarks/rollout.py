@@ -8,7 +8,9 @@ metrics only, all CPU devices), (b) the same closed loop as a NumPy-vectorised R
 batch, (c) scipy's solve_ivp (RK45, rtol 1e-8) one trajectory at a time; the ratios a/b and
 a/c; (a') the same batch in one pinned single-device process per core, as ``fasjax sweep``
 runs on a CPU host, and its ratios; the compile time; the cost of one gradient (forward and
-reverse mode) relative to one forward rollout of the same batch; and the peak memory.
+reverse mode) relative to one forward rollout of the same batch, both compiled with the
+rollout's CPU options (as ``simulate_batch`` and the tuner compile) and both with XLA's
+defaults; and the peak memory.
 Targets (issue 2): a/b >= 10, a/c >= 2000, compile <= 10 s, gradient <= 5x forward,
 a >= 1.5e7 trajectory-steps/s.
 """
@@ -35,6 +37,7 @@ import numpy as np  # noqa: E402
 from scipy.integrate import solve_ivp  # noqa: E402
 
 import fasjax as fj  # noqa: E402
+from fasjax._rollout import CPU_COMPILER_OPTIONS  # noqa: E402
 from fasjax.sweep.workers import schedulable_cpus  # noqa: E402
 
 
@@ -151,6 +154,10 @@ def bench_scipy(cfg: fj.Config, n_traj: int, t_final: float, dt: float) -> dict:
 
 
 def bench_gradient(cfg: fj.Config, B: int, t_final: float, dt: float) -> dict:
+    """Wall time of one forward rollout of a loss and of its gradient (jacfwd over the 7
+    design parameters, and reverse mode), each compiled two ways: with the rollout's CPU
+    options (as ``simulate_batch`` and the tuner compile; jacfwd also with XLA's older loop
+    emitters, ``xla_cpu_use_fusion_emitters=False``) and with XLA's default options."""
     n_steps = round(t_final / dt)
     scen = fj.make_scenarios(cfg, initial_states(B), dtype=np.float32)
     opts = fj.Options(n_steps=n_steps, diagnostics="basic", block=min(B, 1024))
@@ -163,9 +170,15 @@ def bench_gradient(cfg: fj.Config, B: int, t_final: float, dt: float) -> dict:
         return jnp.mean(m["rms_ex"] ** 2 + m["rms_ez"] ** 2)
 
     p0 = jnp.asarray(list(cfg.x_poles) + list(cfg.z_poles) + [np.log(cfg.epsilon)], jnp.float32)
+    fast = dict(CPU_COMPILER_OPTIONS)
+    older = dict(CPU_COMPILER_OPTIONS, xla_cpu_use_fusion_emitters=False)
     out = {}
-    for name, fn in (("forward", jax.jit(loss)), ("jacfwd", jax.jit(jax.jacfwd(loss))),
-                     ("grad", jax.jit(jax.grad(loss)))):
+    for name, f, options in (
+            ("forward", loss, fast), ("jacfwd", jax.jacfwd(loss), fast),
+            ("jacfwd_older", jax.jacfwd(loss), older), ("grad", jax.grad(loss), fast),
+            ("forward_default", loss, None), ("jacfwd_default", jax.jacfwd(loss), None),
+            ("grad_default", jax.grad(loss), None)):
+        fn = jax.jit(f) if options is None else jax.jit(f, compiler_options=options)
         jax.block_until_ready(fn(p0))
         t0 = time.perf_counter()
         jax.block_until_ready(fn(p0))
@@ -211,9 +224,15 @@ def main() -> None:
               f"adaptive steps, {r['own']:.3g} of its own steps/s)")
     gB = 64 if args.quick else 256
     gr = bench_gradient(cfg, gB, t_final, dt)
-    print(f"gradient, B = {gB}: forward {gr['forward']:.2f} s, jacfwd {gr['jacfwd']:.2f} s "
-          f"({gr['jacfwd'] / gr['forward']:.1f}x), grad {gr['grad']:.2f} s "
-          f"({gr['grad'] / gr['forward']:.1f}x)")
+    f, fd = gr["forward"], gr["forward_default"]
+    print(f"gradient, B = {gB}, with the rollout's CPU options: forward {f:.2f} s, jacfwd "
+          f"{gr['jacfwd']:.2f} s ({gr['jacfwd'] / f:.1f}x; {gr['jacfwd_older']:.2f} s = "
+          f"{gr['jacfwd_older'] / f:.1f}x with XLA's older loop emitters), grad "
+          f"{gr['grad']:.2f} s ({gr['grad'] / f:.1f}x)")
+    print(f"gradient, B = {gB}, with XLA's default options: forward {fd:.2f} s, jacfwd "
+          f"{gr['jacfwd_default']:.2f} s ({gr['jacfwd_default'] / fd:.1f}x), grad "
+          f"{gr['grad_default']:.2f} s ({gr['grad_default'] / fd:.1f}x)")
+    best = min(gr["jacfwd"], gr["jacfwd_older"], gr["grad"]) / f
     if ap_ is not None:
         print(f"ratios of (a'): a'/b = {ap_['tps'] / b:.1f} against the bare loop, "
               f"{ap_['tps'] / bm:.1f} against the loop with metrics; a'/c = "
@@ -224,8 +243,7 @@ def main() -> None:
           f"{a['tps'] / c['library']['tps']:.0f} against the library controller, "
           f"{a['tps'] / c['fused']['tps']:.0f} against the hand-fused loop (target >= 2000; "
           f"per trajectory of the same horizon); compile {a['compile']:.1f} s (target <= 10); "
-          "best gradient "
-          f"{min(gr['jacfwd'], gr['grad']) / gr['forward']:.1f}x forward (target <= 5); "
+          f"best gradient {best:.1f}x the forward rollout compiled the same way (target <= 5); "
           f"a = {a['tps']:.3g} (target >= 1.5e7)")
     print(f"peak memory (max RSS of this process): {peak_rss_gb():.2f} GB")
 
