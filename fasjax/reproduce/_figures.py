@@ -42,8 +42,20 @@ def reference_attitude(case: Case) -> np.ndarray:
     return np.arctan2(r[:, 0, 2], case.cfg.gravity + r[:, 1, 2])
 
 
+#: legend entries longer than this lose their parenthesised description (a compared
+#: controller's label carries its registry description, too long for a legend)
+LEGEND_LABEL_MAX = 40
+
+
 def _legend(ax: Any, **kw: Any) -> None:
-    ax.legend(loc="best", fontsize="small", framealpha=0.85, **kw)
+    """Legend inside the axes; long labels are cut before their " (description)", and more
+    than eight entries go in two columns of smaller type, so that the legend fits the axes."""
+    handles, labels = ax.get_legend_handles_labels()
+    labels = [lab.split(" (")[0] if len(lab) > LEGEND_LABEL_MAX else lab for lab in labels]
+    many = len(labels) > 8
+    kw.setdefault("ncol", 2 if many else 1)
+    kw.setdefault("fontsize", "x-small" if many else "small")
+    ax.legend(handles, labels, loc="best", framealpha=0.85, **kw)
 
 
 def _finish_time_axes(fig: Any, axes: Sequence[Any], ylabels: Sequence[str],
