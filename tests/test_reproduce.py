@@ -4,6 +4,7 @@ fj.simulate, the metrics against the saved trajectories, tuned gains, baselines,
 import json
 import math
 import pathlib
+import warnings
 
 import jsonschema
 import matplotlib
@@ -46,13 +47,18 @@ def run_dir(tmp_path_factory):
     saved = dict(controllers._REGISTRY)
     controllers.register_controller("test_copy", controllers._REGISTRY["fas"][0], "robust FAS")
     try:
-        rc = main(["reproduce", "--out", str(out), "--t-final", str(T), "--sensitivity-t-final",
-                   str(SENS_T), "--save-every", str(EVERY), "--dpi", "150", "--quiet",
-                   "--gains", str(gains), "--compare"])
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            rc = main(["reproduce", "--out", str(out), "--t-final", str(T),
+                       "--sensitivity-t-final", str(SENS_T), "--save-every", str(EVERY),
+                       "--dpi", "150", "--quiet", "--gains", str(gains), "--compare"])
     finally:
         controllers._REGISTRY.clear()
         controllers._REGISTRY.update(saved)
     assert rc == 0
+    # with --compare's many cases every figure must still be laid out (legends fit the axes)
+    layout = [str(w.message) for w in caught if "layout not applied" in str(w.message)]
+    assert not layout, layout
     return out
 
 
