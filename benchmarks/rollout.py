@@ -37,7 +37,6 @@ import numpy as np  # noqa: E402
 from scipy.integrate import solve_ivp  # noqa: E402
 
 import fasjax as fj  # noqa: E402
-from fasjax._rollout import CPU_COMPILER_OPTIONS  # noqa: E402
 from fasjax.sweep.workers import schedulable_cpus  # noqa: E402
 
 
@@ -170,8 +169,8 @@ def bench_gradient(cfg: fj.Config, B: int, t_final: float, dt: float) -> dict:
         return jnp.mean(m["rms_ex"] ** 2 + m["rms_ez"] ** 2)
 
     p0 = jnp.asarray(list(cfg.x_poles) + list(cfg.z_poles) + [np.log(cfg.epsilon)], jnp.float32)
-    fast = dict(CPU_COMPILER_OPTIONS)
-    older = dict(CPU_COMPILER_OPTIONS, xla_cpu_use_fusion_emitters=False)
+    fast = dict(fj.CPU_COMPILER_OPTIONS)
+    older = dict(fj.CPU_COMPILER_OPTIONS, xla_cpu_use_fusion_emitters=False)
     out = {}
     for name, f, options in (
             ("forward", loss, fast), ("jacfwd", jax.jacfwd(loss), fast),

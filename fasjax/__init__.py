@@ -72,7 +72,7 @@ from ._reference import (
     reference_derivatives,
 )
 from ._results import BatchResult, SimulationResult
-from ._rollout import Options, Scenario, Shared
+from ._rollout import CPU_COMPILER_OPTIONS, Options, Scenario, Shared
 from ._sensor import SensorNoise
 from ._simulate import (
     make_scenarios,
@@ -97,7 +97,8 @@ __all__ = [
     "theorem1_envelope", "INPUT_NAMES", "STATE_NAMES", "PlantParams", "inputs_from_thrusts",
     "plant_rhs", "plant_rhs_thrusts", "thrusts_from_inputs", "CallableReference",
     "FigureEight", "PaperReference", "Setpoint", "reference_derivatives", "BatchResult",
-    "SimulationResult", "Options", "Scenario", "Shared", "make_scenarios", "make_shared",
+    "SimulationResult", "CPU_COMPILER_OPTIONS", "Options", "Scenario", "Shared",
+    "make_scenarios", "make_shared",
     "rollout", "simulate", "simulate_batch", "steps_for", "atomic_write_json",
     "atomic_write_npz", "atomic_write_text", "load_gains", "save_gains",
 ]

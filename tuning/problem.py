@@ -26,7 +26,6 @@ from jax import Array
 
 import fasjax as fj
 from fasjax import families
-from fasjax._rollout import CPU_COMPILER_OPTIONS
 
 from . import losses
 from .params import PoleMap
@@ -140,7 +139,7 @@ class Problem:
         with jax.enable_x64(True):
             if self._value is None:
                 self._value = jax.jit(lambda th, sc: self._loss_of_theta(th, sc),
-                                      compiler_options=CPU_COMPILER_OPTIONS)
+                                      compiler_options=fj.CPU_COMPILER_OPTIONS)
             v, parts = self._value(jnp.asarray(theta, jnp.float64), self.scen)
         return float(v), {k: float(a) for k, a in parts.items()}
 
@@ -154,7 +153,7 @@ class Problem:
                 # the rollout's CPU options (512-bit vectors, fast math with NaNs honoured)
                 # apply to the whole differentiated program
                 self._grad[mode] = jax.jit(self._grad_fn(mode),
-                                           compiler_options=CPU_COMPILER_OPTIONS)
+                                           compiler_options=fj.CPU_COMPILER_OPTIONS)
             v, g, parts = self._grad[mode](jnp.asarray(theta, jnp.float64), self.scen)
         return float(v), np.asarray(g, dtype=np.float64), {k: float(a) for k, a in
                                                            parts.items()}
