@@ -138,8 +138,7 @@ def _run(spec: Any, out: str, args: Any) -> int:
         if not 1 <= args.devices <= len(local):
             raise UsageError(f"--devices must lie in 1..{len(local)}, got {args.devices}")
         devices = local[:args.devices]
-    args.out_folder = out
-    n_workers = _workers(args, spec)
+    n_workers = _workers(args, spec, out)
     if n_workers > 1:
         return _run_in_workers(spec, out, n_workers, args)
     place = args.worker or (None, None)
@@ -160,18 +159,18 @@ def _run(spec: Any, out: str, args: Any) -> int:
     return 0
 
 
-def _workers(args: Any, spec: Any) -> int:
+def _workers(args: Any, spec: Any, out: str) -> int:
     """How many local worker processes: 1 inside a worker, a jax.distributed process, with
-    --devices, or on an accelerator (``auto``); else --workers, capped at the chunks still
-    to compute (a finished sweep is only summarised, in this process)."""
+    --devices, or on an accelerator (``auto``); else --workers, capped at the chunks of
+    ``out`` still to compute (a finished sweep is only summarised, in this process)."""
+    from fasjax.sweep import workers
+
     if args.worker is not None or _distributed_requested(args):
         return 1
     if args.workers is None:
         if args.devices is not None:
             return 1
-        from fasjax.sweep.workers import automatic_workers
-
-        n = automatic_workers()
+        n = workers.automatic_workers()
     else:
         if args.workers > 1 and args.devices is not None:
             raise UsageError("--devices applies to a sweep in this process: use it with "
@@ -179,9 +178,7 @@ def _workers(args: Any, spec: Any) -> int:
         n = args.workers
     if n <= 1:
         return 1
-    from fasjax.sweep import workers
-
-    return max(1, min(n, workers.unfinished_count(args.out_folder, spec)))
+    return max(1, min(n, workers.unfinished_count(out, spec)))
 
 
 def _run_in_workers(spec: Any, out: str, n_workers: int, args: Any) -> int:

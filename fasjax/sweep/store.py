@@ -260,7 +260,11 @@ def merge_folders(out: str | os.PathLike, others: Iterable[str | os.PathLike]) -
     return copied
 
 
+def run_record_path(out: str | os.PathLike, process: int, n_processes: int) -> pathlib.Path:
+    """Where process ``process`` of ``n_processes`` records its run (JSON)."""
+    return pathlib.Path(out) / "runs" / f"process-{process:04d}-of-{n_processes:04d}.json"
+
+
 def write_run_record(out: str | os.PathLike, process: int, n_processes: int,
                      record: Mapping[str, Any]) -> None:
-    atomic_write_json(pathlib.Path(out) / "runs" /
-                      f"process-{process:04d}-of-{n_processes:04d}.json", record)
+    atomic_write_json(run_record_path(out, process, n_processes), record)

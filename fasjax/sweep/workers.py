@@ -282,7 +282,7 @@ def _gather(out: pathlib.Path, n_workers: int, wall: float) -> dict[str, Any]:
 
     records = []
     for i in range(n_workers):
-        path = out / "runs" / f"process-{i:04d}-of-{n_workers:04d}.json"
+        path = store.run_record_path(out, i, n_workers)
         records.append(json.loads(path.read_text(encoding="utf-8")))
     rollouts = sum(r["rollouts"] for r in records)
     steady = [r.get("steady_rollouts_per_s") for r in records]
