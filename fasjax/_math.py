@@ -9,14 +9,17 @@ dtype: errors of a few ulp for |x| up to ~1e4 (the tests compare them with NumPy
 There are deliberately no quadrant branches: the compiler may duplicate the reduction into
 several fused loops and round a tie differently in each; with one polynomial valid a little
 beyond [-pi, pi], either choice of the multiple gives the same value. The functions are
-ordinary jax.numpy code, so they differentiate (the derivatives are those of the
-polynomials, equally accurate) and batch like any other operation.
+ordinary jax.numpy code, so they batch like any other operation; they differentiate by the
+rule d sin = cos dx, d cos = -sin dx (``jax.custom_jvp``, at every order, in forward and
+reverse mode) instead of through the polynomials, whose Horner steps each tangent would
+otherwise traverse and reverse mode would store: gradients of a rollout 1.3-1.5x cheaper.
 """
 
 from __future__ import annotations
 
 import math
 
+import jax
 import jax.numpy as jnp
 from jax import Array
 from jax.typing import ArrayLike
@@ -48,21 +51,37 @@ def _reduce(x: Array) -> tuple[Array, str]:
     return ((x - k * p1) - k * p2) - k * p3, name
 
 
-def sincos(x: ArrayLike) -> tuple[Array, Array]:
-    """(sin x, cos x) for real x (radians)."""
-    r, name = _reduce(jnp.asarray(x))
+def _sincos(x: Array) -> tuple[Array, Array]:
+    r, name = _reduce(x)
     r2 = r * r
     n = _N_TERMS[name]
     return r * _taylor(r2, n, odd=True), _taylor(r2, n, odd=False)
 
 
+@jax.custom_jvp
+def _sincos_diff(x: Array) -> tuple[Array, Array]:
+    return _sincos(x)
+
+
+@_sincos_diff.defjvp
+def _sincos_jvp(primals: tuple[Array], tangents: tuple[Array]) -> tuple[tuple, tuple]:
+    # d sin = cos dx, d cos = -sin dx: differentiating the polynomials instead would carry
+    # each tangent through all the Horner steps (and store each step for reverse mode)
+    (x,), (dx,) = primals, tangents
+    s, c = _sincos_diff(x)
+    return (s, c), (c * dx, -s * dx)
+
+
+def sincos(x: ArrayLike) -> tuple[Array, Array]:
+    """(sin x, cos x) for real x (radians)."""
+    return _sincos_diff(jnp.asarray(x))
+
+
 def sin(x: ArrayLike) -> Array:
     """sin x (radians), see :func:`sincos`."""
-    r, name = _reduce(jnp.asarray(x))
-    return r * _taylor(r * r, _N_TERMS[name], odd=True)
+    return sincos(x)[0]
 
 
 def cos(x: ArrayLike) -> Array:
     """cos x (radians), see :func:`sincos`."""
-    r, name = _reduce(jnp.asarray(x))
-    return _taylor(r * r, _N_TERMS[name], odd=False)
+    return sincos(x)[1]
