@@ -10,7 +10,8 @@ a/c; (a') the same batch in one pinned single-device process per core, as ``fasj
 runs on a CPU host, and its ratios; the compile time; the cost of one gradient (forward and
 reverse mode) relative to one forward rollout of the same batch, both compiled with the
 rollout's CPU options (as ``simulate_batch`` and the tuner compile) and both with XLA's
-defaults; and the peak memory.
+defaults, at B = 256 (where each step's fixed costs dominate) and at one full block per device
+(where the forward rollout runs near (a)'s speed); and the peak memory.
 Targets (issue 2): a/b >= 10, a/c >= 2000, compile <= 10 s, gradient <= 5x forward,
 a >= 1.5e7 trajectory-steps/s.
 """
@@ -152,7 +153,16 @@ def bench_scipy(cfg: fj.Config, n_traj: int, t_final: float, dt: float) -> dict:
     return out
 
 
-def bench_gradient(cfg: fj.Config, B: int, t_final: float, dt: float) -> dict:
+#: the gradient variants: (what, compiler options: "fast" = the rollout's, "older" = the
+#: rollout's with XLA's older loop emitters, None = XLA's defaults)
+GRADIENT_VARIANTS = {"forward": ("loss", "fast"), "jacfwd": ("jacfwd", "fast"),
+                     "jacfwd_older": ("jacfwd", "older"), "grad": ("grad", "fast"),
+                     "forward_default": ("loss", None), "jacfwd_default": ("jacfwd", None),
+                     "grad_default": ("grad", None)}
+
+
+def bench_gradient(cfg: fj.Config, B: int, t_final: float, dt: float,
+                   variants: tuple[str, ...] = tuple(GRADIENT_VARIANTS)) -> dict:
     """Wall time of one forward rollout of a loss and of its gradient (jacfwd over the 7
     design parameters, and reverse mode), each compiled two ways: with the rollout's CPU
     options (as ``simulate_batch`` and the tuner compile; jacfwd also with XLA's older loop
@@ -169,15 +179,13 @@ def bench_gradient(cfg: fj.Config, B: int, t_final: float, dt: float) -> dict:
         return jnp.mean(m["rms_ex"] ** 2 + m["rms_ez"] ** 2)
 
     p0 = jnp.asarray(list(cfg.x_poles) + list(cfg.z_poles) + [np.log(cfg.epsilon)], jnp.float32)
-    fast = dict(fj.CPU_COMPILER_OPTIONS)
-    older = dict(fj.CPU_COMPILER_OPTIONS, xla_cpu_use_fusion_emitters=False)
+    options = {"fast": dict(fj.CPU_COMPILER_OPTIONS), None: None,
+               "older": dict(fj.CPU_COMPILER_OPTIONS, xla_cpu_use_fusion_emitters=False)}
+    what = {"loss": loss, "jacfwd": jax.jacfwd(loss), "grad": jax.grad(loss)}
     out = {}
-    for name, f, options in (
-            ("forward", loss, fast), ("jacfwd", jax.jacfwd(loss), fast),
-            ("jacfwd_older", jax.jacfwd(loss), older), ("grad", jax.grad(loss), fast),
-            ("forward_default", loss, None), ("jacfwd_default", jax.jacfwd(loss), None),
-            ("grad_default", jax.grad(loss), None)):
-        fn = jax.jit(f) if options is None else jax.jit(f, compiler_options=options)
+    for name in variants:
+        f, opt = what[GRADIENT_VARIANTS[name][0]], options[GRADIENT_VARIANTS[name][1]]
+        fn = jax.jit(f) if opt is None else jax.jit(f, compiler_options=opt)
         jax.block_until_ready(fn(p0))
         t0 = time.perf_counter()
         jax.block_until_ready(fn(p0))
@@ -221,6 +229,10 @@ def main() -> None:
         print(f"(c) scipy solve_ivp RK45, {label}: {r['tps']:.3g} traj-steps/s on the 1 ms "
               f"grid ({r['per_traj']:.2f} s per trajectory, {r['steps_per_traj']:.0f} "
               f"adaptive steps, {r['own']:.3g} of its own steps/s)")
+    rollout_rss = peak_rss_gb()
+    # the gradient's cost relative to the forward rollout depends on the batch: at B = 256
+    # each step's fixed costs (some 60 kernel launches forward, several hundred backward)
+    # dominate; at one full block per device the forward rollout runs near (a)'s speed
     gB = 64 if args.quick else 256
     gr = bench_gradient(cfg, gB, t_final, dt)
     f, fd = gr["forward"], gr["forward_default"]
@@ -231,7 +243,15 @@ def main() -> None:
     print(f"gradient, B = {gB}, with XLA's default options: forward {fd:.2f} s, jacfwd "
           f"{gr['jacfwd_default']:.2f} s ({gr['jacfwd_default'] / fd:.1f}x), grad "
           f"{gr['grad_default']:.2f} s ({gr['grad_default'] / fd:.1f}x)")
-    best = min(gr["jacfwd"], gr["jacfwd_older"], gr["grad"]) / f
+    lB = (256 if args.quick else 2048) * len(jax.devices())
+    lg = bench_gradient(cfg, lB, t_final, dt, ("forward", "jacfwd_older", "grad"))
+    lf = lg["forward"]
+    print(f"gradient, B = {lB} (one block of {lB // len(jax.devices())} per device), with the "
+          f"rollout's CPU options: forward {lf:.2f} s ({lB * round(t_final / dt) / lf:.3g} "
+          f"traj-steps/s), jacfwd with XLA's older loop emitters {lg['jacfwd_older']:.2f} s "
+          f"({lg['jacfwd_older'] / lf:.1f}x), grad {lg['grad']:.2f} s ({lg['grad'] / lf:.1f}x)")
+    best_small = min(gr["jacfwd"], gr["jacfwd_older"], gr["grad"]) / f
+    best = min(lg["jacfwd_older"], lg["grad"]) / lf
     if ap_ is not None:
         print(f"ratios of (a'): a'/b = {ap_['tps'] / b:.1f} against the bare loop, "
               f"{ap_['tps'] / bm:.1f} against the loop with metrics; a'/c = "
@@ -242,9 +262,11 @@ def main() -> None:
           f"{a['tps'] / c['library']['tps']:.0f} against the library controller, "
           f"{a['tps'] / c['fused']['tps']:.0f} against the hand-fused loop (target >= 2000; "
           f"per trajectory of the same horizon); compile {a['compile']:.1f} s (target <= 10); "
-          f"best gradient {best:.1f}x the forward rollout compiled the same way (target <= 5); "
+          f"best gradient {best:.1f}x the forward rollout compiled the same way at B = {lB}, "
+          f"{best_small:.1f}x at B = {gB} (target <= 5); "
           f"a = {a['tps']:.3g} (target >= 1.5e7)")
-    print(f"peak memory (max RSS of this process): {peak_rss_gb():.2f} GB")
+    print(f"peak memory (max RSS of this process): {rollout_rss:.2f} GB through (a), (b) and "
+          f"(c); {peak_rss_gb():.2f} GB with the gradients")
 
 
 if __name__ == "__main__":
