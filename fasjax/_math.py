@@ -51,6 +51,7 @@ def _reduce(x: Array) -> tuple[Array, str]:
     return ((x - k * p1) - k * p2) - k * p3, name
 
 
+@jax.custom_jvp
 def _sincos(x: Array) -> tuple[Array, Array]:
     r, name = _reduce(x)
     r2 = r * r
@@ -58,23 +59,19 @@ def _sincos(x: Array) -> tuple[Array, Array]:
     return r * _taylor(r2, n, odd=True), _taylor(r2, n, odd=False)
 
 
-@jax.custom_jvp
-def _sincos_diff(x: Array) -> tuple[Array, Array]:
-    return _sincos(x)
-
-
-@_sincos_diff.defjvp
+@_sincos.defjvp
 def _sincos_jvp(primals: tuple[Array], tangents: tuple[Array]) -> tuple[tuple, tuple]:
     # d sin = cos dx, d cos = -sin dx: differentiating the polynomials instead would carry
-    # each tangent through all the Horner steps (and store each step for reverse mode)
+    # each tangent through all the Horner steps (and store each step for reverse mode);
+    # calling _sincos again keeps the rule in force at every order
     (x,), (dx,) = primals, tangents
-    s, c = _sincos_diff(x)
+    s, c = _sincos(x)
     return (s, c), (c * dx, -s * dx)
 
 
 def sincos(x: ArrayLike) -> tuple[Array, Array]:
     """(sin x, cos x) for real x (radians)."""
-    return _sincos_diff(jnp.asarray(x))
+    return _sincos(jnp.asarray(x))
 
 
 def sin(x: ArrayLike) -> Array:
