@@ -10,8 +10,8 @@ a/c; (a') the same batch in one pinned single-device process per core, as ``fasj
 runs on a CPU host, and its ratios; the compile time; the cost of one gradient (forward and
 reverse mode) relative to one forward rollout of the same batch, both compiled with the
 rollout's CPU options (as ``simulate_batch`` and the tuner compile) and both with XLA's
-defaults, at B = 256 (where each step's fixed costs dominate) and at one full block per device
-(where the forward rollout runs near (a)'s speed); and the peak memory.
+defaults, at B = 256 (where each step's fixed costs dominate) and at 2048 trajectories per
+device (where the forward rollout runs near (a)'s speed); and the peak memory.
 Targets (issue 2): a/b >= 10, a/c >= 2000, compile <= 10 s, gradient <= 5x forward,
 a >= 1.5e7 trajectory-steps/s.
 """
@@ -231,8 +231,8 @@ def main() -> None:
               f"adaptive steps, {r['own']:.3g} of its own steps/s)")
     rollout_rss = peak_rss_gb()
     # the gradient's cost relative to the forward rollout depends on the batch: at B = 256
-    # each step's fixed costs (some 60 kernel launches forward, several hundred backward)
-    # dominate; at one full block per device the forward rollout runs near (a)'s speed
+    # each step's fixed costs (some 40 kernel launches forward, several hundred backward)
+    # dominate; at 2048 trajectories per device the forward rollout runs near (a)'s speed
     gB = 64 if args.quick else 256
     gr = bench_gradient(cfg, gB, t_final, dt)
     f, fd = gr["forward"], gr["forward_default"]
@@ -246,7 +246,8 @@ def main() -> None:
     lB = (256 if args.quick else 2048) * len(jax.devices())
     lg = bench_gradient(cfg, lB, t_final, dt, ("forward", "jacfwd_older", "grad"))
     lf = lg["forward"]
-    print(f"gradient, B = {lB} (one block of {lB // len(jax.devices())} per device), with the "
+    print(f"gradient, B = {lB} ({lB // len(jax.devices())} per device, blocks of "
+          f"{min(lB, 1024)}), with the "
           f"rollout's CPU options: forward {lf:.2f} s ({lB * round(t_final / dt) / lf:.3g} "
           f"traj-steps/s), jacfwd with XLA's older loop emitters {lg['jacfwd_older']:.2f} s "
           f"({lg['jacfwd_older'] / lf:.1f}x), grad {lg['grad']:.2f} s ({lg['grad'] / lf:.1f}x)")
