@@ -40,11 +40,15 @@ def test_sincos_derivatives_to_fourth_order_match_numpy_in_both_modes():
 
     x = jnp.linspace(-40.0, 40.0, 2001)
     xs = np.asarray(x)
-    # the k-th derivative of sin is sin(x + k pi/2), of cos cos(x + k pi/2)
+    def forward_derivative(h):
+        return lambda v: jax.jvp(h, (v,), (1.0,))[1]
+
+    # the k-th derivative of sin is sin(x + k pi/2), of cos cos(x + k pi/2); odd orders by
+    # reverse mode, even ones by forward mode, each on top of the last
     for f, ref in ((sin, np.sin), (cos, np.cos)):
         g = f
         for k in range(1, 5):
-            g = jax.grad(g) if k % 2 else (lambda h: lambda v: jax.jvp(h, (v,), (1.0,))[1])(g)
+            g = jax.grad(g) if k % 2 else forward_derivative(g)
             got = jax.vmap(g)(x)
             np.testing.assert_allclose(got, ref(xs + k * np.pi / 2), atol=2e-14, err_msg=f"{k}")
 
