@@ -163,18 +163,30 @@ GRADIENT_VARIANTS = {"forward": ("loss", "fast"), "jacfwd": ("jacfwd", "fast"),
                      "grad_default": ("grad", None)}
 
 
-def bench_gradient(cfg: fj.Config, B: int, t_final: float, dt: float,
-                   variants: tuple[str, ...] = tuple(GRADIENT_VARIANTS)) -> dict:
+def gradient_block(B: int, block: int) -> int:
+    """The block of the gradient benchmarks: (a)'s, or the batch per device if smaller (one
+    block per device, no padding)."""
+    return min(block, max(B // len(jax.devices()), 1))
+
+
+def bench_gradient(cfg: fj.Config, B: int, t_final: float, dt: float, block: int,
+                   variants: tuple[str, ...] = tuple(GRADIENT_VARIANTS),
+                   rounds: int = 3) -> dict:
     """Wall time of one forward rollout of a loss and of its gradient (jacfwd over the 7
     design parameters; reverse mode, JAX's through checkpointed chunks and the structured
     adjoint ``adjoint="stages"``), compiled with the rollout's CPU options (as
     ``simulate_batch`` and the tuner compile; jacfwd also with XLA's older loop emitters,
-    ``xla_cpu_use_fusion_emitters=False``) and with XLA's default options."""
+    ``xla_cpu_use_fusion_emitters=False``) and with XLA's default options.
+
+    All variants are compiled first, then timed in ``rounds`` interleaved rounds (each round
+    runs every variant once), so that a slow spell of this shared machine hits all of them;
+    the median per variant is returned, and the single runs under ``"runs"``."""
     n_steps = round(t_final / dt)
     scen = fj.make_scenarios(cfg, initial_states(B), dtype=np.float32)
+    blk = gradient_block(B, block)
 
     def loss(p: jax.Array, adjoint: str = "checkpoint") -> jax.Array:
-        opts = fj.Options(n_steps=n_steps, diagnostics="basic", block=min(B, 1024),
+        opts = fj.Options(n_steps=n_steps, diagnostics="basic", block=blk,
                           adjoint=adjoint)
         g = fj.design_gains(p[:4], p[4:6], mu=cfg.mu, epsilon=jnp.exp(p[6]),
                             rho=jnp.asarray(cfg.rho, jnp.float32))
@@ -187,14 +199,20 @@ def bench_gradient(cfg: fj.Config, B: int, t_final: float, dt: float,
                "older": dict(fj.CPU_COMPILER_OPTIONS, xla_cpu_use_fusion_emitters=False)}
     what = {"loss": loss, "jacfwd": jax.jacfwd(loss), "grad": jax.grad(loss),
             "stages": jax.grad(lambda p: loss(p, "stages"))}
-    out = {}
+    fns = {}
     for name in variants:
         f, opt = what[GRADIENT_VARIANTS[name][0]], options[GRADIENT_VARIANTS[name][1]]
-        fn = jax.jit(f) if opt is None else jax.jit(f, compiler_options=opt)
-        jax.block_until_ready(fn(p0))
-        t0 = time.perf_counter()
-        jax.block_until_ready(fn(p0))
-        out[name] = time.perf_counter() - t0
+        fns[name] = jax.jit(f) if opt is None else jax.jit(f, compiler_options=opt)
+        jax.block_until_ready(fns[name](p0))
+    runs: dict[str, list[float]] = {name: [] for name in variants}
+    for _ in range(rounds):
+        for name, fn in fns.items():
+            t0 = time.perf_counter()
+            jax.block_until_ready(fn(p0))
+            runs[name].append(time.perf_counter() - t0)
+    out: dict = {name: float(np.median(r)) for name, r in runs.items()}
+    out["runs"] = runs
+    out["block"] = blk
     return out
 
 
@@ -239,9 +257,13 @@ def main() -> None:
     # each step's fixed costs (some 40 kernel launches forward, several hundred backward)
     # dominate; at 2048 trajectories per device the forward rollout runs near (a)'s speed
     gB = 64 if args.quick else 256
-    gr = bench_gradient(cfg, gB, t_final, dt)
+    rounds = 1 if args.quick else 3
+    gr = bench_gradient(cfg, gB, t_final, dt, args.block, rounds=rounds)
     f, fd = gr["forward"], gr["forward_default"]
-    print(f"gradient, B = {gB}, with the rollout's CPU options: forward {f:.2f} s, jacfwd "
+    print(f"gradient timings: medians of {rounds} interleaved rounds; the gradient's rollout "
+          f"uses (a)'s block ({args.block}) or the batch per device if smaller")
+    print(f"gradient, B = {gB} (blocks of {gr['block']}), with the rollout's CPU options: "
+          f"forward {f:.2f} s, jacfwd "
           f"{gr['jacfwd']:.2f} s ({gr['jacfwd'] / f:.1f}x; {gr['jacfwd_older']:.2f} s = "
           f"{gr['jacfwd_older'] / f:.1f}x with XLA's older loop emitters), grad "
           f"{gr['grad']:.2f} s ({gr['grad'] / f:.1f}x), grad with adjoint=\"stages\" "
@@ -250,14 +272,17 @@ def main() -> None:
           f"{gr['jacfwd_default']:.2f} s ({gr['jacfwd_default'] / fd:.1f}x), grad "
           f"{gr['grad_default']:.2f} s ({gr['grad_default'] / fd:.1f}x)")
     lB = (256 if args.quick else 2048) * len(jax.devices())
-    lg = bench_gradient(cfg, lB, t_final, dt, ("forward", "jacfwd_older", "grad", "stages"))
+    lg = bench_gradient(cfg, lB, t_final, dt, args.block,
+                        ("forward", "jacfwd_older", "grad", "stages"), rounds=rounds)
     lf = lg["forward"]
     print(f"gradient, B = {lB} ({lB // len(jax.devices())} per device, blocks of "
-          f"{min(lB, 1024)}), with the "
+          f"{lg['block']}), with the "
           f"rollout's CPU options: forward {lf:.2f} s ({lB * round(t_final / dt) / lf:.3g} "
           f"traj-steps/s), jacfwd with XLA's older loop emitters {lg['jacfwd_older']:.2f} s "
           f"({lg['jacfwd_older'] / lf:.1f}x), grad {lg['grad']:.2f} s ({lg['grad'] / lf:.1f}x), "
-          f"grad with adjoint=\"stages\" {lg['stages']:.2f} s ({lg['stages'] / lf:.1f}x)")
+          f"grad with adjoint=\"stages\" {lg['stages']:.2f} s ({lg['stages'] / lf:.2f}x)")
+    print("  single runs (s): " + "; ".join(
+        f"{k} " + ", ".join(f"{v:.2f}" for v in r) for k, r in lg["runs"].items()))
     best_small = min(gr["jacfwd"], gr["jacfwd_older"], gr["grad"], gr["stages"]) / f
     best = min(lg["jacfwd_older"], lg["grad"], lg["stages"]) / lf
     if ap_ is not None:
