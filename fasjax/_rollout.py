@@ -477,7 +477,6 @@ def rollout_block(shared: Shared, scen: Scenario, ref_table: Array,
     Returns ``(metrics, trajectory)``: per-trajectory metrics, and (if ``save_every``) the
     saved samples with shape (batch, n_saved, ...).
     """
-    check_adjoint(opts)
     L = chunk_length(opts)
     n_chunks = opts.n_steps // L
     half = opts.n_steps // 2
@@ -686,7 +685,9 @@ _run_nested = jax.jit(_run, static_argnames=("opts", "devices"))
 def run_batch(shared: Shared, scen: Scenario, opts: Options,
               devices: tuple[Any, ...]) -> tuple[dict, dict]:
     """The compiled batched rollout; compiler options apply only to a top-level call, so
-    inside another transformation (grad, jacfwd, an enclosing jit) the plain one is used."""
+    inside another transformation (grad, jacfwd, an enclosing jit) the plain one is used.
+    The options are checked here, before anything is traced."""
+    check_adjoint(opts)
     fn = _run_top if jax_core.trace_state_clean() else _run_nested
     return fn(shared, scen, opts, devices)
 
