@@ -19,7 +19,14 @@ from ._config import (
     make_controller,
     paper_setup,
 )
-from ._controller import Controller, ControlOutput, FASController, FASTerms, fas_law
+from ._controller import (
+    Controller,
+    ControlOutput,
+    FASController,
+    FASTerms,
+    fas_inputs,
+    fas_law,
+)
 from ._derivatives import time_derivatives
 from ._disturbance import (
     BandLimited,
@@ -88,7 +95,8 @@ __version__ = "0.1.0"
 __all__ = [
     "GAIN_PRESETS", "PRINTED_X_POLES", "PRINTED_Z_POLES", "STATED_X_POLES", "STATED_Z_POLES",
     "Config", "controller_from_gains", "design", "make_controller", "paper_setup",
-    "ControlOutput", "Controller", "FASController", "FASTerms", "fas_law", "time_derivatives",
+    "ControlOutput", "Controller", "FASController", "FASTerms", "fas_inputs", "fas_law",
+    "time_derivatives",
     "BandLimited", "Bias", "Disturbance", "Gust", "NoDisturbance", "Sinusoid", "Step", "SumOf",
     "paper_disturbance", "families", "SensorNoise",
     "ChannelGains", "FASGains", "characteristic_coefficients", "companion", "compensator_gain",

@@ -12,6 +12,7 @@ Reference array layout: ``ref`` has shape (2, 5); ``ref[0, k]`` is the k-th deri
 from __future__ import annotations
 
 import dataclasses
+import functools
 from typing import Any, NamedTuple, Protocol, runtime_checkable
 
 import jax
@@ -19,7 +20,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax import Array
 
-from ._math import sincos
+from ._math import _computed_once, sincos
 from ._pytree import pytree_dataclass, static
 from ._reference import reference_derivatives
 
@@ -48,10 +49,12 @@ class Controller(Protocol):
     ``step`` its output and the state's time derivative; the rollout integrates that state
     with the plant (continuous time) or by Euler steps of the control period (sampled).
 
-    Two optional hooks speed up ``Options(adjoint="stages")``: ``takes_rows = True`` says that
-    ``step`` only indexes ``y[i]`` (it may receive the state's six rows unstacked), and
+    Three optional hooks speed up ``Options(adjoint="stages")``: ``takes_rows = True`` says
+    that ``step`` only indexes ``y[i]`` (it may receive the state's six rows unstacked);
     ``split_gains()`` returns the same controller with its gain vectors as tuples of scalars
-    (for a law that only indexes them), whose cotangents then accumulate per trajectory.
+    (for a law that only indexes them), whose cotangents then accumulate per trajectory; and
+    ``reverse_step`` (the signature and values of ``step``) is what the adjoint's backward
+    pass differentiates, so it may carry a hand-written reverse mode (``jax.custom_vjp``).
     """
 
     def init(self, y0: Array, t0: Array) -> Any: ...
@@ -168,14 +171,33 @@ class FASTerms(NamedTuple):
     valid: Array
 
 
-def fas_law(y: Array, ref: Array, Kx: Array, Kz: Array, gravity: Array, *,
-            eq19: str = "corrected", cos_min: float = 0.0, r1_min: float = 0.0) -> FASTerms:
-    """Evaluate the FAS control law (eqs. 6, 7, 13-18) at state ``y`` and reference ``ref``.
+class _LawPoint(NamedTuple):
+    """Every intermediate of the FAS law at one instant (what its adjoint reads), SI units."""
 
-    Where the law is singular (cos(theta) <= cos_min or |R1| <= r1_min) ``valid`` is False and
-    the divisions use a harmless denominator, so values and gradients stay finite
-    (the double-``where`` pattern).
-    """
+    sin_t: Array
+    cos_t: Array
+    cos_s: Array  # cos(theta), 1 where the law is singular in cos
+    ok_cos: Array
+    ok_r1: Array
+    R1_s: Array  # R1, 1 where |R1| <= r1_min
+    ez: tuple  # Delta z and its first three derivatives on the nominal model
+    ex: tuple  # Delta x and its first three derivatives on the nominal model
+    R1: Array
+    R1_dot: Array
+    R1_ddot: Array
+    u1: Array
+    u1_dot: Array
+    v: Array
+    R2: Array
+    W1: Array
+    W2: Array
+
+
+def _law_point(y: Any, ref: Array, Kx: Any, Kz: Any, gravity: Array, cos_min: float,
+               r1_min: float) -> _LawPoint:
+    """Eqs. (6), (7), (10)-(17) at state ``y`` (the six components, stacked or as a tuple):
+    everything eq. (18) needs, with the singular denominators replaced by 1 (double
+    ``where``)."""
     x, z, theta, x_dot, z_dot, theta_dot = (y[i] for i in range(6))
     x_ref, z_ref = ref[0], ref[1]
     sin_t, cos_t = sincos(theta)
@@ -193,14 +215,134 @@ def fas_law(y: Array, ref: Array, Kx: Array, Kz: Array, gravity: Array, *,
     v = x_ref[4] - (Kx[0] * ex[0] + Kx[1] * ex[1] + Kx[2] * ex[2] + Kx[3] * ex[3])
     R2 = r2_eq13(u1, u1_dot, sin_t, cos_s, theta_dot)
     W1, W2 = u1_ddot_drift_eq15(R1, R1_dot, R1_ddot, sin_t, cos_s, theta_dot)
+    # the second and third derivatives of Delta z as eq. (17) forms them
+    ez = ez + (R1 - gravity - z_ref[2], R1_dot - z_ref[3])
+    return _LawPoint(sin_t, cos_t, cos_s, ok_cos, ok_r1, R1_s, ez, ex, R1, R1_dot, R1_ddot,
+                     u1, u1_dot, v, R2, W1, W2)
+
+
+def fas_law(y: Array, ref: Array, Kx: Array, Kz: Array, gravity: Array, *,
+            eq19: str = "corrected", cos_min: float = 0.0, r1_min: float = 0.0) -> FASTerms:
+    """Evaluate the FAS control law (eqs. 6, 7, 13-18) at state ``y`` and reference ``ref``.
+
+    Where the law is singular (cos(theta) <= cos_min or |R1| <= r1_min) ``valid`` is False and
+    the divisions use a harmless denominator, so values and gradients stay finite
+    (the double-``where`` pattern).
+    """
+    p = _law_point(y, ref, Kx, Kz, gravity, cos_min, r1_min)
     if eq19 == "corrected":
-        u2 = u2_eq18_corrected(v, R2, W1, W2, R1_s, sin_t, cos_s)
+        u2 = u2_eq18_corrected(p.v, p.R2, p.W1, p.W2, p.R1_s, p.sin_t, p.cos_s)
     elif eq19 == "printed":
-        u1_s = u1_eq6(R1_s, cos_s)
-        u2 = u2_eq18_19_printed(v, R2, W1, W2, R1_s, u1_s, sin_t, cos_s)
+        u1_s = u1_eq6(p.R1_s, p.cos_s)
+        u2 = u2_eq18_19_printed(p.v, p.R2, p.W1, p.W2, p.R1_s, u1_s, p.sin_t, p.cos_s)
     else:
         raise ValueError(f"eq19 must be one of {EQ19_VARIANTS}, got {eq19!r}")
-    return FASTerms(R1, R1_dot, R1_ddot, u1, u1_dot, v, u2, ok_cos & ok_r1)
+    return FASTerms(p.R1, p.R1_dot, p.R1_ddot, p.u1, p.u1_dot, p.v, u2, p.ok_cos & p.ok_r1)
+
+
+# --------------------------------------------------------------------------------------
+# The corrected law's inputs with a hand-written reverse mode (for adjoint="stages")
+# --------------------------------------------------------------------------------------
+
+@functools.partial(jax.custom_vjp, nondiff_argnums=(5, 6))
+def fas_inputs(y: Any, ref: Array, Kx: Any, Kz: Any, gravity: Array, cos_min: float = 0.0,
+               r1_min: float = 0.0) -> tuple[Array, Array]:
+    """(u1, u2) of the corrected FAS law (eqs. 6, 7, 13-18, eq. 19 corrected): the values of
+    :func:`fas_law`, with the adjoint of those equations written out by hand as its reverse
+    mode (a ``jax.custom_vjp``: reverse mode only, ``jax.jvp`` raises).
+
+    ``y`` may be the six state components stacked or as a tuple, and ``Kx``, ``Kz`` arrays or
+    tuples of scalars; their cotangents come back in the same form.
+
+    Why by hand: JAX's reverse mode of the law is exact, but XLA's CPU compiler fuses each of
+    the twelve cotangent rows (state and gains) into its own loop, each recomputing the shared
+    part of the backward sweep. Here the sweep multiplies by the reciprocals of cos(theta) and
+    R1, and the cotangents that most rows read (of eq. 18's numerator, of eq. 14's numerator
+    and of R1) are divided by one so that XLA computes them once (``_computed_once``). One
+    stage's backward pass (B = 2048, one core, the loop's own cost taken off): 18.8 -> 11.2
+    us. ``adjoint="stages"`` calls it through :meth:`FASController.reverse_step`.
+    """
+    p = _law_point(y, ref, Kx, Kz, gravity, cos_min, r1_min)
+    return p.u1, u2_eq18_corrected(p.v, p.R2, p.W1, p.W2, p.R1_s, p.sin_t, p.cos_s)
+
+
+def _fas_inputs_fwd(y: Any, ref: Array, Kx: Any, Kz: Any, gravity: Array, cos_min: float,
+                    r1_min: float) -> tuple[tuple[Array, Array], tuple]:
+    return fas_inputs(y, ref, Kx, Kz, gravity, cos_min, r1_min), (y, ref, Kx, Kz, gravity)
+
+
+def _fas_inputs_bwd(cos_min: float, r1_min: float, res: tuple, ct: tuple) -> tuple:
+    """The adjoint of eqs. (6), (7), (10)-(18): cotangents of (u1, u2) -> cotangents of the
+    state, the reference, the gains and the nominal g. The law's intermediates are recomputed
+    here (by the same equation functions), not stored."""
+    y, ref, Kx, Kz, gravity = res
+    l_u1, l_u2 = ct
+    p = _law_point(y, ref, Kx, Kz, gravity, cos_min, r1_min)
+    S, C, Cs, thd = p.sin_t, p.cos_t, p.cos_s, y[5]
+    R1, R1d, u1, u1d = p.R1, p.R1_dot, p.u1, p.u1_dot
+    kx = tuple(Kx[i] for i in range(4))
+    kz = tuple(Kz[i] for i in range(2))
+    iC = 1.0 / Cs
+    iR = 1.0 / p.R1_s
+    u2 = (p.v - p.R2 - S * (p.W1 + p.W2)) * (Cs * Cs) * iR
+    # eq. (18): u2 = P cos^2 / R1 with P = v - R2 - sin (W1 + W2)
+    l_P = _computed_once(l_u2 * Cs * Cs * iR, l_u2)
+    l_Cs = 2.0 * l_u2 * u2 * iC
+    l_R1 = jnp.where(p.ok_r1, -l_u2 * u2 * iR, 0.0)
+    l_S = -l_P * (p.W1 + p.W2)
+    l_W = -l_P * S  # the cotangent of W1 and of W2
+    # v = x*'''' - K_x Delta x (the x-channel's designed fourth derivative)
+    d_kx = tuple(-l_P * e for e in p.ex)
+    l_ex = tuple(-l_P * k for k in kx)
+    # Delta x'' = u1 sin (eq. 10), Delta x''' = u1' sin + u1 theta' cos (eq. 11), and
+    # R2 = 2 u1' theta' cos - theta'^2 u1 sin (eq. 13), whose cotangent is -l_P
+    l_u1 = l_u1 + l_ex[2] * S + l_ex[3] * thd * Cs + l_P * thd * thd * S
+    l_S = l_S + l_ex[2] * u1 + l_ex[3] * u1d + l_P * thd * thd * u1
+    l_u1d = l_ex[3] * S - l_P * 2.0 * thd * Cs
+    l_thd = l_ex[3] * u1 * Cs - l_P * (2.0 * u1d * Cs - 2.0 * thd * u1 * S)
+    l_Cs = l_Cs + l_ex[3] * u1 * thd - l_P * 2.0 * u1d * thd
+    # eq. (15): W1 = (R1'' + R1 theta'^2) / cos and W2 = 2 theta' sin N / cos^3, where
+    # N = R1' cos + R1 theta' sin is eq. (14)'s numerator (u1' = N / cos^2)
+    N = R1d * Cs + R1 * thd * S
+    c3 = 2.0 * iC * iC * iC
+    l_R1dd = l_W * iC
+    l_R1 = l_R1 + l_W * thd * thd * iC
+    l_thd = l_thd + l_W * (2.0 * R1 * thd * iC + S * N * c3)
+    l_S = l_S + l_W * thd * N * c3
+    l_N = _computed_once(l_W * thd * S * c3 + l_u1d * iC * iC, l_W)
+    l_Cs = l_Cs - (l_W * (p.W1 + 3.0 * p.W2) + 2.0 * l_u1d * u1d) * iC
+    l_R1d = l_N * Cs
+    l_Cs = l_Cs + l_N * R1d - l_u1 * u1 * iC
+    l_R1 = l_R1 + l_N * thd * S + l_u1 * iC  # with u1 = R1 / cos (eq. 6)
+    l_thd = l_thd + l_N * R1 * S
+    l_S = l_S + l_N * R1 * thd
+    # eq. (17) backwards: R1'' = z*'''' - K_z (Dz'', Dz'''), Dz''' = R1' - z*''',
+    # R1' = z*''' - K_z (Dz', Dz''), Dz'' = R1 - g - z*'', then eq. (7): R1 = g + z*'' - K_z Dz
+    ez0, ez1, ez2, ez3 = p.ez
+    l_ez3 = -l_R1dd * kz[1]
+    l_R1d = l_R1d + l_ez3
+    l_ez2 = -l_R1dd * kz[0] - l_R1d * kz[1]
+    l_R1 = _computed_once(l_R1 + l_ez2, l_R1)
+    l_ez1 = -l_R1d * kz[0] - l_R1 * kz[1]
+    l_ez0 = -l_R1 * kz[0]
+    d_kz = (-(l_R1dd * ez2 + l_R1d * ez1 + l_R1 * ez0),
+            -(l_R1dd * ez3 + l_R1d * ez2 + l_R1 * ez1))
+    l_C = jnp.where(p.ok_cos, l_Cs, 0.0)
+    l_y = (l_ex[0], l_ez0, l_S * C - l_C * S, l_ex[1], l_ez1, l_thd)
+    l_g = l_R1 - l_ez2  # g and z*'' enter R1 with +1 and Dz'' with -1
+    l_ref = jnp.stack([jnp.stack([-l_ex[0], -l_ex[1], -l_ex[2], -l_ex[3], l_P]),
+                       jnp.stack([-l_ez0, -l_ez1, l_g, l_R1d - l_ez3, l_R1dd])])
+    return (_like(l_y, y), l_ref.astype(jnp.result_type(ref)), _like(d_kx, Kx),
+            _like(d_kz, Kz),
+            jnp.reshape(l_g, jnp.shape(gravity)).astype(jnp.result_type(gravity)))
+
+
+def _like(rows: tuple, template: Any) -> Any:
+    """``rows`` as a tuple if ``template`` is one, else stacked."""
+    return tuple(rows) if isinstance(template, tuple) else jnp.stack(rows)
+
+
+fas_inputs.defvjp(_fas_inputs_fwd, _fas_inputs_bwd)
 
 
 @pytree_dataclass
@@ -235,6 +377,18 @@ class FASController:
     def init(self, y0: Array, t0: Array) -> tuple:
         """The FAS law is static: it has no internal state."""
         return ()
+
+    def reverse_step(self, cstate: tuple, y: Array, t: Array, ref: Array) -> ControlOutput:
+        """:meth:`step` with the law's adjoint written by hand (:func:`fas_inputs`): what
+        ``adjoint="stages"`` differentiates in its backward pass (reverse mode only). The
+        printed eq. (19) variant falls back to :meth:`step`."""
+        if self.eq19 != "corrected":
+            return self.step(cstate, y, t, ref)
+        u1, u2 = fas_inputs(y, ref, self.Kx, self.Kz, self.gravity, self.cos_min,
+                            self.r1_min)
+        valid = fas_law(y, ref, self.Kx, self.Kz, self.gravity, cos_min=self.cos_min,
+                        r1_min=self.r1_min).valid
+        return ControlOutput(jnp.stack([u1, u2]), (), valid)
 
     def step(self, cstate: tuple, y: Array, t: Array, ref: Array) -> ControlOutput:
         """Inputs (u1, u2) for measured state ``y`` at time ``t`` (s) and reference ``ref``."""

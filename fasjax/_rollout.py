@@ -218,15 +218,20 @@ def _measure(scen: Scenario, s: Array, t: Array) -> Array:
 
 
 def _control(shared: Shared, scen: Scenario, s: State, c: Any, t: Array, ref: Array,
-             opts: Options, rows: bool = False) -> tuple[ControlOutput, Array]:
+             opts: Options, rows: bool = False, reverse: bool = False
+             ) -> tuple[ControlOutput, Array]:
     """The controller's inputs at state ``s``. ``rows``: hand the controller the state's six
     rows themselves, not stacked, where it declares ``takes_rows`` and the state is measured
-    exactly (``adjoint="stages"``: its backward pass then has no padded copies)."""
+    exactly (``adjoint="stages"``: its backward pass then has no padded copies). ``reverse``:
+    call its ``reverse_step`` where it has one (the stages adjoint's backward pass, which
+    differentiates this call in reverse mode only)."""
     if rows and scen.sensor is None and getattr(shared.controller, "takes_rows", False):
         y = s
     else:
         y = _measure(scen, jnp.stack(s) if isinstance(s, tuple) else s, t)
-    out = shared.controller.step(c, y, t, ref)
+    ctrl = shared.controller
+    out = (ctrl.reverse_step if reverse and hasattr(ctrl, "reverse_step") else ctrl.step)(
+        c, y, t, ref)
     return out, _applied(shared, out.u, opts)
 
 
@@ -245,8 +250,8 @@ def _command_valid(out: ControlOutput) -> Array:
 
 
 def _continuous_field(shared: Shared, scen: Scenario, s: State, c: Any, t: Array, ref: Array,
-                      opts: Options, rows: bool = False) -> _Instant:
-    out, u_app = _control(shared, scen, s, c, t, ref, opts, rows)
+                      opts: Options, rows: bool = False, reverse: bool = False) -> _Instant:
+    out, u_app = _control(shared, scen, s, c, t, ref, opts, rows, reverse)
     sdot = _plant(shared, scen, s, u_app, t)
     return _Instant(out.u, u_app, sdot, out.dstate, _command_valid(out))
 
@@ -626,7 +631,8 @@ def _stages_rollout(shared: Shared, scen: Scenario, ref_table: Array, opts: Opti
         sh, sc1, tbl = args
         t = _time(k, sh) + jnp.asarray(_RK4_TIME, dtype)[i] * sh.dt
         ref = tbl[2 * k + jnp.asarray(_RK4_REF, jnp.int32)[i]]
-        inst = _continuous_field(sh, sc1, point[0], point[1], t, ref, opts, rows=True)
+        inst = _continuous_field(sh, sc1, point[0], point[1], t, ref, opts, rows=True,
+                                 reverse=True)
         return inst.sdot, inst.cdot, inst.u_raw, inst.u_app
 
     def run(args: tuple, state: tuple, ks: Array) -> tuple:
@@ -666,7 +672,17 @@ def _run(shared: Shared, scen: Scenario, opts: Options,
 
     def per_device(sh: Shared, sc: Scenario, table: Array) -> tuple[dict, dict]:
         sc = jax.tree_util.tree_map(lambda a: a[0], sc)
-        out = jax.lax.map(lambda blk: rollout_block(sh, blk, table, opts), sc)
+        if n_blocks == 1:
+            # no lax.map around a single block: under reverse mode JAX's partial evaluation
+            # hoists what depends only on the step index (reference rows, a shared
+            # disturbance) out of the map as loop-invariant, into a scan of its own whose
+            # ~60 scalars per step are stored and read back, each by a kernel of its own
+            # (the stages adjoint's forward sweep: 0.39 -> 0.29 s, B = 2048, 1e4 steps, one
+            # core, against a forward rollout of 0.27 s)
+            one = rollout_block(sh, jax.tree_util.tree_map(lambda a: a[0], sc), table, opts)
+            out = jax.tree_util.tree_map(lambda a: a[None], one)
+        else:
+            out = jax.lax.map(lambda blk: rollout_block(sh, blk, table, opts), sc)
         return jax.tree_util.tree_map(lambda a: a[None], out)
 
     blocks = jax.tree_util.tree_map(split, scen)

@@ -117,3 +117,60 @@ def test_hover_on_reference_gives_hover_thrust():
     cfg = fj.paper_setup(reference=fj.Setpoint(start=(0.0, 1.0), end=(0.0, 1.0)))
     u = fj.make_controller(cfg)(np.array([0.0, 1.0, 0.0, 0.0, 0.0, 0.0]), 0.0)
     np.testing.assert_allclose(u, [cfg.gravity, 0.0], atol=1e-12)
+
+
+def _law_case(seed, theta):
+    rng = np.random.default_rng(seed)
+    y = rng.normal(0.0, 0.5, 6)
+    y[1] += 1.0
+    y[2] = theta
+    ref = rng.normal(0.0, 1.0, (2, 5))
+    Kx = np.array([6.0, 11.0, 6.0, 1.0]) * rng.uniform(0.5, 2.0, 4)
+    Kz = np.array([2.0, 3.0]) * rng.uniform(0.5, 2.0, 2)
+    return [jnp.asarray(a) for a in (y, ref, Kx, Kz, 9.8 + rng.normal(0.0, 0.1))]
+
+
+@pytest.mark.parametrize("theta,cos_min", [(0.3, 0.0), (-1.2, 0.0), (1.0, 0.6)],
+                         ids=["theta0.3", "theta-1.2", "singular-cos"])
+def test_hand_written_adjoint_of_the_law_matches_autodiff_and_central_differences(
+        theta, cos_min):
+    """fas_inputs' hand-written reverse mode (what adjoint="stages" differentiates) against
+    JAX's reverse mode of fas_law and against central differences, with respect to the
+    state, reference, gains and g, in the stacked and the tuple forms; cos_min = 0.6 > cos(1)
+    exercises the singular branch (law flagged invalid, safe denominator)."""
+    with jax.enable_x64(True):
+        args = _law_case(7, theta)
+        lam = jnp.asarray([0.7, -1.3])
+
+        def by_law(*a):
+            t = fj.fas_law(*a, cos_min=cos_min)
+            return lam[0] * t.u1 + lam[1] * t.u2
+
+        def by_hand(*a):
+            u1, u2 = fj.fas_inputs(*a, cos_min, 0.0)
+            return lam[0] * u1 + lam[1] * u2
+
+        assert float(by_hand(*args)) == pytest.approx(float(by_law(*args)), rel=1e-14)
+        auto = jax.grad(by_law, argnums=range(5))(*args)
+        hand = jax.grad(by_hand, argnums=range(5))(*args)
+        for a, h in zip(auto, hand, strict=True):
+            np.testing.assert_allclose(h, a, rtol=1e-11, atol=1e-11)
+        # tuple forms: the state's six rows and the gains as scalars
+        rows = [tuple(args[0][i] for i in range(6)), args[1],
+                tuple(args[2][i] for i in range(4)), tuple(args[3][i] for i in range(2)),
+                args[4]]
+        hand_rows = jax.grad(by_hand, argnums=range(5))(*rows)
+        for a, h in zip(auto, hand_rows, strict=True):
+            np.testing.assert_allclose(jnp.stack(h) if isinstance(h, tuple) else h, a,
+                                       rtol=1e-11, atol=1e-11)
+        # central differences along random directions of every argument
+        rng = np.random.default_rng(3)
+        dirs = [jnp.asarray(rng.normal(0.0, 1.0, np.shape(a))) for a in args]
+        h = 1e-6
+        plus = by_law(*[a + h * d for a, d in zip(args, dirs, strict=True)])
+        minus = by_law(*[a - h * d for a, d in zip(args, dirs, strict=True)])
+        fd = float(plus - minus) / (2 * h)
+        ad = sum(float(jnp.sum(g * d)) for g, d in zip(hand, dirs, strict=True))
+        assert ad == pytest.approx(fd, rel=1e-7, abs=1e-9)
+        valid = fj.fas_law(*args, cos_min=cos_min).valid
+        assert bool(valid) == (cos_min == 0.0)
