@@ -6,17 +6,20 @@ kernels, most of them recomputing parts of the forward step. This module writes 
 pass of a chunk by hand instead, as the discrete adjoint of RK4, and leaves to ``jax.vjp`` only
 the two pieces inside a step, each evaluated where its inputs are stored:
 
-1. the chunk is recomputed, storing per step the carry (the parts the loss depends on), the
-   points of RK4's stages 2-4 and its result;
-2. in reverse step order: the cotangent goes through the step's bookkeeping (record, metrics,
-   failure test and freeze; the stored next carry says which trajectories survived, so the test
-   is not re-derived) by ``jax.vjp``;
-3. then through RK4, stage 4 to stage 1, in a loop of four iterations (the loop boundary keeps
-   XLA from fusing the stages' backward passes into each other):
+1. the chunk is recomputed, storing per step the carry (the parts the loss depends on);
+2. in reverse step order: RK4's stage points 2-4 and its result are recomputed from the step's
+   start (their fields are the primal parts of step 4's vjps, so XLA computes them once), and
+   the cotangent goes through the step's bookkeeping (record, metrics, failure test and
+   freeze; the stored next carry says which trajectories survived, so the test is not
+   re-derived) by ``jax.vjp``;
+3. then through RK4, stage 4 to stage 1, written out:
    ``lambda_k_i = h (b_i lambda_new + a_i g_(i+1))`` and ``g_i = J_i^T lambda_k_i`` by
-   ``jax.vjp`` of the closed-loop vector field at stage i's stored point, where b = (1/6, 1/3,
-   1/3, 1/6) are RK4's weights and a = (1/2, 1/2, 1) the coefficients of k_i in stage i+1's
-   point; the state's cotangent is then ``lambda_s + lambda_new + sum_i g_i``.
+   ``jax.vjp`` of the closed-loop vector field at stage i's point, where b = (1/6, 1/3, 1/3,
+   1/6) are RK4's weights and a = (1/2, 1/2, 1) the coefficients of k_i in stage i+1's point;
+   each g_i is computed once (``_computed_once``), which keeps XLA from fusing the stages'
+   backward passes into each other; the state's cotangent is then
+   ``lambda_s + lambda_new + sum_i g_i``. The controller's ``reverse_step`` is what these vjps
+   differentiate (the FAS law's is written by hand, :func:`fasjax.fas_inputs`).
 
 Cotangents flow to every perturbed leaf of the shared parameters, the scenarios and the
 reference table (``custom_vjp`` with symbolic zeros: unperturbed leaves cost nothing), and to
@@ -40,6 +43,8 @@ from jax import Array
 from jax.custom_derivatives import SymbolicZero
 from jax.extend.core import Literal
 
+from ._math import _computed_once
+
 #: RK4: stage i's weight b_i in the update, and the coefficient a_i of k_i in stage i+1's point
 RK4_WEIGHT = (1.0 / 6.0, 1.0 / 3.0, 1.0 / 3.0, 1.0 / 6.0)
 RK4_NEXT = (0.5, 0.5, 1.0, 0.0)
@@ -48,15 +53,14 @@ RK4_NEXT = (0.5, 0.5, 1.0, 0.0)
 class StepParts(NamedTuple):
     """The pieces of one batched step that the adjoint differentiates (batch last).
 
-    ``parts(args, state, k) -> (state_next, (points, new))``: the forward step, with the
-    stage points 2-4 (each ``(s, c)``) and the RK4 result ``(s, c)``.
+    ``parts(args, state, k) -> state_next``: the forward step.
     ``glue(args, state, inst, new, alive_next, k) -> state_next``: record, metrics, failure
     freeze given the test's outcome. ``stage(args, point, i, k) -> (sdot, cdot, u_raw,
     u_app)``: the closed loop of *one* trajectory (``args`` with that trajectory's scenario,
-    ``point`` without the batch axis) at stage i (0-3, traced) of step k; the adjoint vmaps
-    it. ``instant(args, state, k)``:
-    stage 1, the closed loop at the step's start, with fields sdot, cdot, u_raw, u_app and
-    valid (recomputed in the backward step: storing it measured no faster). ``args`` is the
+    ``point`` without the batch axis) at stage i (0-3) of step k; the adjoint vmaps
+    it (at the three later stages also to recompute RK4's points). ``instant(args, state,
+    k)``: stage 1, the closed loop at the step's start, with fields sdot, cdot, u_raw, u_app
+    and valid (recomputed in the backward step: storing it measured no faster). ``args`` is the
     pytree ``(shared, scenarios, reference_table)``; ``state`` is ``(carry, accumulators)``
     with the RK4 state at ``carry.s`` and ``carry.c``.
     """
@@ -188,7 +192,7 @@ def stages_scan(args: Any, axes: Any, step: StepParts, dt_leaf: int, run: Callab
         live = {j for j, c in enumerate(ct_f) if not isinstance(c, SymbolicZero)}
 
         def step_f(sf: list) -> list:
-            return _split(step.parts(args0, rebuild_state(sf), steps[0, 0])[0])[0]
+            return _split(step.parts(args0, rebuild_state(sf), steps[0, 0]))[0]
 
         deps = _dependence(step_f, state_f)
         while True:
@@ -210,10 +214,41 @@ def stages_scan(args: Any, axes: Any, step: StepParts, dt_leaf: int, run: Callab
             return [next(it) if j in kept else jnp.zeros((n,) + jnp.shape(leaf), leaf.dtype)
                     for j, leaf in enumerate(state_leaves)]
 
+        def field_at(i: int, k: Array) -> Callable[[list, Any], tuple]:
+            """The closed loop at stage i of step k, batched: (per-trajectory copies of the
+            shared variables, stage point) -> ((sdot, cdot), (u_raw, u_app))."""
+            def field(sv: list, p: Any) -> tuple:
+                def one(sv1: list, c1: list, p1: Any) -> tuple:
+                    full = list(values)
+                    for q, v in zip(const_idx, c1, strict=True):
+                        full[q] = v
+                    for q, v in zip(var_idx, sv1, strict=True):
+                        full[q] = v
+                    sdot, cdot, u_raw, u_app = step.stage(arg_def.unflatten(full), p1, i, k)
+                    return ((sdot, cdot), (u_raw, u_app))
+
+                return jax.vmap(one, in_axes=(stage_axes, -1, -1), out_axes=-1)(
+                    sv, consts, p)
+            return field
+
         def back(carry: tuple, xs: tuple) -> tuple:
             lam, d_vs, d_svars = carry
-            st, (points, new), k, alive_new = xs
+            st, k, alive_new = xs
             inst = step.instant(args0, st, k)
+            # RK4 again from the step's start: the stage points 2-4 and the result. The
+            # fields evaluated here are the primal parts of the stage vjps below, which XLA
+            # computes once (storing the points in the recomputation instead measured slower)
+            start = (st[0].s, st[0].c)
+            ks_ = [(inst.sdot, inst.cdot)]
+            points = [start]
+            for i in (1, 2, 3):
+                a = RK4_NEXT[i - 1] * h
+                points.append(jax.tree_util.tree_map(lambda d, x, a=a: x + a * d, ks_[-1],
+                                                     start))
+                ks_.append(field_at(i, k)(svars0, points[-1])[0])
+            new = jax.tree_util.tree_map(
+                lambda x, d1, d2, d3, d4: x + (h / 6.0) * (d1 + 2.0 * (d2 + d3) + d4),
+                start, *ks_)
             st_f, st_rebuild = _split(st)
             inst_f, inst_rebuild = _split(inst)
             new_f, new_rebuild = _split(new)
@@ -229,45 +264,29 @@ def stages_scan(args: Any, axes: Any, step: StepParts, dt_leaf: int, run: Callab
             lam_st = st_rebuild(lam_st)
             lam_inst = inst_rebuild(lam_inst)
             lam_new = new_rebuild(lam_new)
-            # stage points 1-4 stacked on a leading axis: stage 1 is the step's start
-            start = (st[0].s, st[0].c)
-            stacked = jax.tree_util.tree_map(lambda *p: jnp.stack(p), start, *points)
-            first = ((lam_inst.sdot, lam_inst.cdot), (lam_inst.u_raw, lam_inst.u_app))
-
-            def stage_back(c2: tuple, i: Array) -> tuple:
-                g_next, g_sum, d_stage = c2
+            # the four stages in reverse, written out (i static); each stage's point
+            # cotangent g_i is computed once (``_computed_once``): without that XLA fused the
+            # stages' backward passes into each other, recomputing each inside the next (2.7
+            # against 1.5 s), which a loop over the stages had prevented at the cost of the
+            # loop's own kernels and of stacking the points
+            g_next = jax.tree_util.tree_map(jnp.zeros_like, start)
+            g_sum = g_next
+            for i in (3, 2, 1, 0):
                 lam_rk = _add(_scale(h * weights[i], lam_new), _scale(h * nexts[i], g_next))
-                is_first = i == 0
-                lam_k = _add(lam_rk, jax.tree_util.tree_map(
-                    lambda v: jnp.where(is_first, v, jnp.zeros_like(v)), first[0]))
-                lam_u = jax.tree_util.tree_map(
-                    lambda v: jnp.where(is_first, v, jnp.zeros_like(v)), first[1])
-                point = jax.tree_util.tree_map(lambda x: x[i], stacked)
-
-                def field(sv: list, p: Any) -> tuple:
-                    def one(sv1: list, c1: list, p1: Any) -> tuple:
-                        full = list(values)
-                        for q, v in zip(const_idx, c1, strict=True):
-                            full[q] = v
-                        for q, v in zip(var_idx, sv1, strict=True):
-                            full[q] = v
-                        sdot, cdot, u_raw, u_app = step.stage(arg_def.unflatten(full), p1, i, k)
-                        return ((sdot, cdot), (u_raw, u_app))
-
-                    return jax.vmap(one, in_axes=(stage_axes, -1, -1), out_axes=-1)(
-                        sv, consts, p)
-
-                kk, field_vjp = jax.vjp(field, svars0, point)
+                if i == 0:  # stage 1 is also the step's instant (record, metrics)
+                    lam_k = _add(lam_rk, (lam_inst.sdot, lam_inst.cdot))
+                    lam_u = (lam_inst.u_raw, lam_inst.u_app)
+                else:
+                    lam_k = lam_rk
+                    lam_u = (jnp.zeros_like(lam_inst.u_raw), jnp.zeros_like(lam_inst.u_app))
+                kk, field_vjp = jax.vjp(field_at(i, k), svars0, points[i])
                 d_i, g = field_vjp((lam_k, lam_u))
+                g = jax.tree_util.tree_map(lambda v: _computed_once(v, v), g)
                 if h_pos is not None:
                     # h in RK4's weights: d/dh of h (b_i k_i . lambda_new + a_i k_i . g_next)
                     d_i = list(d_i)
                     d_i[h_pos] = d_i[h_pos] + _dot_rows(lam_rk, kk[0]) / h
-                return (g, _add(g_sum, g), _add(d_stage, d_i)), None
-
-            zero_point = jax.tree_util.tree_map(jnp.zeros_like, start)
-            (_, g_sum, d_svars), _ = jax.lax.scan(
-                stage_back, (zero_point, zero_point, d_svars), jnp.arange(3, -1, -1))
+                g_next, g_sum, d_svars = g, _add(g_sum, g), _add(d_svars, d_i)
             d_vs = _add(d_vs, d_glue)
             carry_ct = lam_st[0]._replace(
                 s=_add(_add(lam_st[0].s, lam_new[0]), g_sum[0]),
@@ -279,14 +298,14 @@ def stages_scan(args: Any, axes: Any, step: StepParts, dt_leaf: int, run: Callab
             start_state, ks = xs
 
             def recompute(st: Any, k: Array) -> tuple:
-                new, stored = step.parts(args0, st, k)
+                new = step.parts(args0, st, k)
                 leaves = jax.tree_util.tree_leaves(st)
-                return new, ([leaves[j] for j in kept], stored)
+                return new, [leaves[j] for j in kept]
 
-            last, (kept_leaves, stored) = jax.lax.scan(recompute, start_state, ks)
+            last, kept_leaves = jax.lax.scan(recompute, start_state, ks)
             states = jax.tree_util.tree_unflatten(state_def, unkept(kept_leaves, ks.shape[0]))
             alive_next = jnp.concatenate([states[0].alive[1:], last[0].alive[None]], axis=0)
-            carry, _ = jax.lax.scan(back, carry, (states, stored, ks, alive_next), reverse=True)
+            carry, _ = jax.lax.scan(back, carry, (states, ks, alive_next), reverse=True)
             return carry, None
 
         d0 = [jnp.zeros_like(v) for v in vs0]

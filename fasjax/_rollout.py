@@ -587,7 +587,7 @@ def _stages_rollout(shared: Shared, scen: Scenario, ref_table: Array, opts: Opti
     def folded(sh: Shared, tbl: Array, acc: dict, rec: dict, k: Array) -> dict:
         return fold(acc, jax.tree_util.tree_map(lambda x: x[None], rec), k[None], sh, tbl)
 
-    def parts(args: tuple, state: tuple, k: Array) -> tuple[tuple, tuple]:
+    def parts(args: tuple, state: tuple, k: Array) -> tuple:
         sh, sc, tbl = args
         carry, acc = state
 
@@ -595,13 +595,13 @@ def _stages_rollout(shared: Shared, scen: Scenario, ref_table: Array, opts: Opti
             t = _time(k, sh)
             inst = _continuous_field(sh, sc1, c1.s, c1.c, t, tbl[2 * k], opts, rows=True)
             rec = _record(sh, sc1, c1.s, c1.c, t, inst, c1.hold, c1.alive, k, opts)
-            s_new, c_new, points, finite = _rk4_continuous(sh, sc1, c1.s, c1.c, inst, k, tbl,
-                                                           opts, rows=True)
+            s_new, c_new, _, finite = _rk4_continuous(sh, sc1, c1.s, c1.c, inst, k, tbl, opts,
+                                                      rows=True)
             new = _advance(sh, c1, inst.valid & finite, c1.hold, s_new, c_new, t, opts)
-            return new, rec, (points, (s_new, c_new))
+            return new, rec
 
-        new, rec, stored = jax.vmap(one, **batched)(sc, carry)
-        return (new, folded(sh, tbl, acc, rec, k)), stored
+        new, rec = jax.vmap(one, **batched)(sc, carry)
+        return new, folded(sh, tbl, acc, rec, k)
 
     def glue(args: tuple, state: tuple, inst: _Instant, new: tuple, alive: Array,
              k: Array) -> tuple:
@@ -636,7 +636,7 @@ def _stages_rollout(shared: Shared, scen: Scenario, ref_table: Array, opts: Opti
         return inst.sdot, inst.cdot, inst.u_raw, inst.u_app
 
     def run(args: tuple, state: tuple, ks: Array) -> tuple:
-        return jax.lax.scan(lambda st, k: (parts(args, st, k)[0], None), state, ks)[0]
+        return jax.lax.scan(lambda st, k: (parts(args, st, k), None), state, ks)[0]
 
     split = getattr(shared.controller, "split_gains", None)
     if split is not None:  # gains as separate scalars: per-trajectory rows in the adjoint
