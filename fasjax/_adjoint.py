@@ -50,6 +50,13 @@ RK4_WEIGHT = (1.0 / 6.0, 1.0 / 3.0, 1.0 / 3.0, 1.0 / 6.0)
 RK4_NEXT = (0.5, 0.5, 1.0, 0.0)
 
 
+def rk4_update(x: Any, slopes: Any, h: Array) -> Any:
+    """RK4's result ``x + h (k1 + 2 k2 + 2 k3 + k4) / 6`` for the four stage slopes
+    ``slopes`` (each a pytree like ``x``)."""
+    return jax.tree_util.tree_map(
+        lambda xi, d1, d2, d3, d4: xi + (h / 6.0) * (d1 + 2.0 * (d2 + d3) + d4), x, *slopes)
+
+
 class StepParts(NamedTuple):
     """The pieces of one batched step that the adjoint differentiates (batch last).
 
@@ -246,9 +253,7 @@ def stages_scan(args: Any, axes: Any, step: StepParts, dt_leaf: int, run: Callab
                 points.append(jax.tree_util.tree_map(lambda d, x, a=a: x + a * d, ks_[-1],
                                                      start))
                 ks_.append(field_at(i, k)(svars0, points[-1])[0])
-            new = jax.tree_util.tree_map(
-                lambda x, d1, d2, d3, d4: x + (h / 6.0) * (d1 + 2.0 * (d2 + d3) + d4),
-                start, *ks_)
+            new = rk4_update(start, ks_, h)
             st_f, st_rebuild = _split(st)
             inst_f, inst_rebuild = _split(inst)
             new_f, new_rebuild = _split(new)

@@ -26,7 +26,7 @@ from jax import Array
 from jax._src import core as jax_core  # trace_state_clean: no public equivalent
 from jax.sharding import Mesh, PartitionSpec
 
-from ._adjoint import RK4_NEXT, StepParts, stages_scan
+from ._adjoint import RK4_NEXT, StepParts, rk4_update, stages_scan
 from ._controller import ControlOutput
 from ._derivatives import time_derivatives
 from ._disturbance import NoDisturbance
@@ -296,28 +296,25 @@ _RK4_REF = (0, 1, 1, 2)
 
 def _rk4_continuous(shared: Shared, scen: Scenario, s: State, c: Any, inst: _Instant,
                     k: Array, ref_table: Array, opts: Options, rows: bool = False
-                    ) -> tuple[State, Any, tuple[tuple[State, Any], ...], Array]:
+                    ) -> tuple[State, Any, Array]:
     """RK4 step of the continuous-control loop from stage 1 ``inst``: the new state and
-    controller state, the points (state, controller state) of stages 2, 3 and 4, and whether
-    the commands of stages 2-4 are finite (for the failure test, see :func:`_command_valid`:
-    a consumer of each stage's command outside the vector field)."""
+    controller state, and whether the commands of stages 2-4 are finite (for the failure
+    test, see :func:`_command_valid`: a consumer of each stage's command outside the vector
+    field)."""
     h = shared.dt
     t = _time(k, shared)
-    ks, points = [inst], []
+    ks = [inst]
     for i in (1, 2, 3):
         prev = ks[-1]
         a = RK4_NEXT[i - 1] * h
         point = (_tree_axpy(a, prev.sdot, s), _tree_axpy(a, prev.cdot, c))
-        points.append(point)
         ks.append(_continuous_field(shared, scen, point[0], point[1], t + _RK4_TIME[i] * h,
                                     ref_table[2 * k + _RK4_REF[i]], opts, rows))
-    s_new, c_new = jax.tree_util.tree_map(
-        lambda ci, a, b, cc, d: ci + (h / 6.0) * (a + 2.0 * (b + cc) + d),
-        (s, c), *((ki.sdot, ki.cdot) for ki in ks))
+    s_new, c_new = rk4_update((s, c), [(ki.sdot, ki.cdot) for ki in ks], h)
     finite = jnp.all(jnp.isfinite(ks[1].u_raw))
     for ki in ks[2:]:
         finite = finite & jnp.all(jnp.isfinite(ki.u_raw))
-    return s_new, c_new, tuple(points), finite
+    return s_new, c_new, finite
 
 
 def _rk4(shared: Shared, scen: Scenario, s: State, c: Any, inst: _Instant, hold: _Hold,
@@ -326,7 +323,7 @@ def _rk4(shared: Shared, scen: Scenario, s: State, c: Any, inst: _Instant, hold:
     the controller state, and whether the commands inside the step are finite (sampled
     control holds one command, tested at its sample)."""
     if opts.control_every == 0:
-        s_new, c_new, _, finite = _rk4_continuous(shared, scen, s, c, inst, k, ref_table, opts)
+        s_new, c_new, finite = _rk4_continuous(shared, scen, s, c, inst, k, ref_table, opts)
         return s_new, c_new, finite
     h = shared.dt
     t = _time(k, shared)
@@ -338,8 +335,7 @@ def _rk4(shared: Shared, scen: Scenario, s: State, c: Any, inst: _Instant, hold:
     d2 = f(_tree_axpy(0.5 * h, d1, s), t + 0.5 * h)
     d3 = f(_tree_axpy(0.5 * h, d2, s), t + 0.5 * h)
     d4 = f(_tree_axpy(h, d3, s), t + h)
-    s_new = jax.tree_util.tree_map(
-        lambda si, a, b, cc, d: si + (h / 6.0) * (a + 2.0 * (b + cc) + d), s, d1, d2, d3, d4)
+    s_new = rk4_update(s, (d1, d2, d3, d4), h)
     return s_new, c, jnp.ones((), bool)
 
 
@@ -595,8 +591,8 @@ def _stages_rollout(shared: Shared, scen: Scenario, ref_table: Array, opts: Opti
             t = _time(k, sh)
             inst = _continuous_field(sh, sc1, c1.s, c1.c, t, tbl[2 * k], opts, rows=True)
             rec = _record(sh, sc1, c1.s, c1.c, t, inst, c1.hold, c1.alive, k, opts)
-            s_new, c_new, _, finite = _rk4_continuous(sh, sc1, c1.s, c1.c, inst, k, tbl, opts,
-                                                      rows=True)
+            s_new, c_new, finite = _rk4_continuous(sh, sc1, c1.s, c1.c, inst, k, tbl, opts,
+                                                   rows=True)
             new = _advance(sh, c1, inst.valid & finite, c1.hold, s_new, c_new, t, opts)
             return new, rec
 
