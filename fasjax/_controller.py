@@ -285,7 +285,7 @@ def _fas_inputs_bwd(cos_min: float, r1_min: float, res: tuple, ct: tuple) -> tup
     kz = tuple(Kz[i] for i in range(2))
     iC = 1.0 / Cs
     iR = 1.0 / p.R1_s
-    u2 = (p.v - p.R2 - S * (p.W1 + p.W2)) * (Cs * Cs) * iR
+    u2 = u2_eq18_corrected(p.v, p.R2, p.W1, p.W2, p.R1_s, S, Cs)
     # eq. (18): u2 = P cos^2 / R1 with P = v - R2 - sin (W1 + W2)
     l_P = _computed_once(l_u2 * Cs * Cs * iR, l_u2)
     l_Cs = 2.0 * l_u2 * u2 * iC
