@@ -186,8 +186,16 @@ def stages_scan(args: Any, axes: Any, step: StepParts, dt_leaf: int, run: Callab
         as_row = [a is None and jnp.ndim(v) == 0 for v, a in zip(vs0, var_axes, strict=True)]
         stage_axes = [-1 if (r or a is not None) else None
                       for r, a in zip(as_row, var_axes, strict=True)]
-        svars0 = [jnp.broadcast_to(v, (batch,)) if r else v
-                  for v, r in zip(vs0, as_row, strict=True)]
+
+        def stage_vars() -> list:
+            """The shared variables as the stages' vjps take them: a row-wise scalar as its
+            broadcast. Called inside the backward step, so that XLA broadcasts the scalar in
+            each fused loop that reads it; built once outside, the rows were loop-carried
+            arrays that some 40 loops of each step read from memory (gradient 0.697 ->
+            0.649 s, one core, B = 2048, 5000 steps)."""
+            return [jnp.broadcast_to(v, (batch,)) if r else v
+                    for v, r in zip(vs0, as_row, strict=True)]
+
         var_set = set(var_idx)
         const_idx = [q for q, a in enumerate(arg_axes) if a is not None and q not in var_set]
         consts = [values[q] for q in const_idx]
@@ -246,6 +254,7 @@ def stages_scan(args: Any, axes: Any, step: StepParts, dt_leaf: int, run: Callab
         def back(carry: tuple, xs: tuple) -> tuple:
             lam, d_vs, d_svars = carry
             st, k, alive_new = xs
+            svars = stage_vars()
             inst = step.instant(args0, st, k)
             # RK4 again from the step's start: the stage points 2-4 and the result. The
             # fields evaluated here are the primal parts of the stage vjps below, which XLA
@@ -257,7 +266,7 @@ def stages_scan(args: Any, axes: Any, step: StepParts, dt_leaf: int, run: Callab
                 a = RK4_NEXT[i - 1] * h
                 points.append(jax.tree_util.tree_map(lambda d, x, a=a: x + a * d, ks_[-1],
                                                      start))
-                ks_.append(field_at(i, k)(svars0, points[-1])[0])
+                ks_.append(field_at(i, k)(svars, points[-1])[0])
             new = rk4_update(start, ks_, h)
             st_f, st_rebuild = _split(st)
             inst_f, inst_rebuild = _split(inst)
@@ -289,7 +298,7 @@ def stages_scan(args: Any, axes: Any, step: StepParts, dt_leaf: int, run: Callab
                 else:
                     lam_k = lam_rk
                     lam_u = (jnp.zeros_like(lam_inst.u_raw), jnp.zeros_like(lam_inst.u_app))
-                kk, field_vjp = jax.vjp(field_at(i, k), svars0, points[i])
+                kk, field_vjp = jax.vjp(field_at(i, k), svars, points[i])
                 d_i, g = field_vjp((lam_k, lam_u))
                 g = (tuple(v if j in step.short_rows else _computed_once(v, v)
                            for j, v in enumerate(g[0])) if isinstance(g[0], tuple)
@@ -323,7 +332,7 @@ def stages_scan(args: Any, axes: Any, step: StepParts, dt_leaf: int, run: Callab
 
         d0 = [jnp.zeros_like(v) for v in vs0]
         (lam, d_vs, d_svars), _ = jax.lax.scan(
-            back_chunk, (lam0, d0, [jnp.zeros_like(v) for v in svars0]), (starts, steps),
+            back_chunk, (lam0, d0, [jnp.zeros_like(v) for v in stage_vars()]), (starts, steps),
             reverse=True)
         d_vs = [d + (jnp.sum(e) if r else e)
                 for d, e, r in zip(d_vs, d_svars, as_row, strict=True)]
