@@ -258,14 +258,17 @@ def stages_scan(args: Any, axes: Any, step: StepParts, dt_leaf: int, run: Callab
             inst = step.instant(args0, st, k)
             # RK4 again from the step's start: the stage points 2-4 and the result. The
             # fields evaluated here are the primal parts of the stage vjps below, which XLA
-            # computes once (storing the points in the recomputation instead measured slower)
+            # computes once (storing the points in the recomputation instead measured slower).
+            # Each point is kept computed once: some 35 fused loops read the stage points,
+            # and recomputed in each they read the start and the slope instead of one array
+            # (the backward step's loops read 781 -> 670 arrays; gradient -2 %)
             start = (st[0].s, st[0].c)
             ks_ = [(inst.sdot, inst.cdot)]
             points = [start]
             for i in (1, 2, 3):
                 a = RK4_NEXT[i - 1] * h
-                points.append(jax.tree_util.tree_map(lambda d, x, a=a: x + a * d, ks_[-1],
-                                                     start))
+                points.append(jax.tree_util.tree_map(
+                    lambda d, x, a=a: _computed_once(x + a * d, x), ks_[-1], start))
                 ks_.append(field_at(i, k)(svars, points[-1])[0])
             new = rk4_update(start, ks_, h)
             st_f, st_rebuild = _split(st)

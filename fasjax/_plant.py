@@ -75,15 +75,29 @@ def plant_rows_thrusts(state: Any, f1: Array, f2: Array, d: Array,
                        plant: PlantParams) -> tuple[Array, ...]:
     """Equation (1) as six separate rows: ``state`` is any sequence of the six components
     (e.g. a tuple of batch rows); returns (xdot, zdot, thetadot, xddot, zddot, thetaddot)."""
+    return plant_rows_collective(state, f1 + f2, f2 - f1, d, plant)
+
+
+def plant_rows_collective(state: Any, thrust: Array, torque: Array, d: Array,
+                          plant: PlantParams) -> tuple[Array, ...]:
+    """Equation (1) in the rotors' collective thrust ``f1 + f2`` (N) and differential thrust
+    ``f2 - f1`` (N, the pitch torque with the arm absorbed), as six rows (see
+    :func:`plant_rows_thrusts`).
+
+    Under the thrusts that the nominal model allocates for commanded (u1, u2)
+    (:func:`thrusts_from_u1_u2`) these are ``m_nominal u1`` and ``J_nominal u2``: the
+    closed loop passes them directly instead of forming f1 and f2 and adding them again
+    (the same values up to rounding; the structured adjoint's backward step reads fewer arrays).
+    """
     sin_t, cos_t = sincos(state[2])
-    a_thrust = (f1 + f2) / plant.mass
+    a_thrust = thrust / plant.mass
     return (
         state[3],
         state[4],
         state[5],
         a_thrust * sin_t + d[0],
         a_thrust * cos_t - plant.gravity + d[1],
-        (f2 - f1) / plant.inertia + d[2],
+        torque / plant.inertia + d[2],
     )
 
 

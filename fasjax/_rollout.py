@@ -40,10 +40,8 @@ from ._metrics import (
 )
 from ._plant import (
     PlantParams,
-    plant_rhs_thrusts,
-    plant_rows_thrusts,
+    plant_rows_collective,
     thrusts_from_inputs,
-    thrusts_from_u1_u2,
 )
 from ._pytree import pytree_dataclass
 from ._reference import reference_derivatives
@@ -205,16 +203,15 @@ def _applied(shared: Shared, u: Array | tuple[Array, Array], opts: Options
     return jnp.clip(u, -shared.u_max, shared.u_max)
 
 
-def _plant(shared: Shared, scen: Scenario, s: State, u_app: Array, t: Array) -> State:
-    """Closed-loop plant: commanded inputs -> rotor thrusts (nominal model) -> eq. (1); the
-    derivative comes as the state does, stacked or as rows."""
+def _plant(shared: Shared, scen: Scenario, s: State, u_app: Array | tuple[Array, Array],
+           t: Array) -> State:
+    """Closed-loop plant: commanded inputs -> rotor thrusts (nominal model) -> eq. (1), with
+    the thrusts' sum and difference passed as the nominal model allocates them (m u1, J u2);
+    the derivative comes as the state does, stacked or as rows."""
     d, plant = _disturbance(shared, scen)(t), _true_plant(shared, scen)
-    if isinstance(s, tuple):
-        f1, f2 = thrusts_from_u1_u2(u_app[0], u_app[1], shared.nominal_mass,
-                                    shared.nominal_inertia)
-        return plant_rows_thrusts(s, f1, f2, d, plant)
-    f1, f2 = thrusts_from_inputs(u_app, shared.nominal_mass, shared.nominal_inertia)
-    return plant_rhs_thrusts(s, f1, f2, d, plant)
+    rows = plant_rows_collective(s, shared.nominal_mass * u_app[0],
+                                 shared.nominal_inertia * u_app[1], d, plant)
+    return rows if isinstance(s, tuple) else jnp.stack(rows)
 
 
 def _disturbance(shared: Shared, scen: Scenario) -> Any:
