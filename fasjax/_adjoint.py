@@ -27,7 +27,8 @@ reference table (``custom_vjp`` with symbolic zeros: unperturbed leaves cost not
 the step h through RK4's weights (``sum_i <h (b_i lambda_new + a_i g_(i+1)), k_i> / h``) as
 well as through time. A perturbed scalar shared by the batch (a gain, when the controller
 splits its gain vectors into scalars) enters the stages' vjps as a row of per-trajectory
-copies: its cotangent accumulates per trajectory and is summed over the batch once per
+copies, broadcast inside each backward step (a splat in each fused loop, not an array read
+from memory): its cotangent accumulates per trajectory and is summed over the batch once per
 rollout, not by a reduction kernel in every stage.
 A ``custom_vjp`` has no forward mode: ``jax.jvp``/``jax.jacfwd`` of a rollout with this option
 raise JAX's error; use the default ``adjoint="checkpoint"`` there.
