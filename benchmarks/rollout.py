@@ -184,7 +184,8 @@ def bench_gradient(cfg: fj.Config, B: int, t_final: float, dt: float, block: int
     design parameters; reverse mode, JAX's through checkpointed chunks and the structured
     adjoint ``adjoint="stages"``), compiled with the rollout's CPU options (as
     ``simulate_batch`` and the tuner compile; jacfwd also with XLA's older loop emitters,
-    ``xla_cpu_use_fusion_emitters=False``) and with XLA's default options.
+    ``xla_cpu_use_fusion_emitters=False``, which until the tenth session were the faster
+    ones for it) and with XLA's default options.
 
     All variants are compiled first, then timed in ``rounds`` interleaved rounds (each round
     runs every variant once), so that a slow spell of this shared machine hits all of them;
@@ -283,19 +284,19 @@ def main() -> None:
           f"{gr['grad_default']:.2f} s ({gr['grad_default'] / fd:.1f}x)")
     lB = (256 if args.quick else 2048) * len(jax.devices())
     lg = bench_gradient(cfg, lB, t_final, dt, args.block,
-                        ("forward", "jacfwd_older", "grad", "stages"), rounds=rounds)
+                        ("forward", "jacfwd", "grad", "stages"), rounds=rounds)
     lf = lg["forward"]
     print(f"gradient, B = {lB} ({lB // len(jax.devices())} per device, blocks of "
           f"{lg['block']}), with the "
           f"rollout's CPU options: forward {lf:.2f} s ({lB * round(t_final / dt) / lf:.3g} "
-          f"traj-steps/s), jacfwd with XLA's older loop emitters {lg['jacfwd_older']:.2f} s "
-          f"({lg['jacfwd_older'] / lf:.1f}x), grad {lg['grad']:.2f} s ({lg['grad'] / lf:.1f}x), "
+          f"traj-steps/s), jacfwd {lg['jacfwd']:.2f} s "
+          f"({lg['jacfwd'] / lf:.1f}x), grad {lg['grad']:.2f} s ({lg['grad'] / lf:.1f}x), "
           f"grad with adjoint=\"stages\" (blocks of {lg['stages_block']}) {lg['stages']:.2f} s "
           f"({lg['stages'] / lf:.2f}x)")
     print("  single runs (s): " + "; ".join(
         f"{k} " + ", ".join(f"{v:.2f}" for v in r) for k, r in lg["runs"].items()))
     best_small = min(gr["jacfwd"], gr["jacfwd_older"], gr["grad"], gr["stages"]) / f
-    best = min(lg["jacfwd_older"], lg["grad"], lg["stages"]) / lf
+    best = min(lg["jacfwd"], lg["grad"], lg["stages"]) / lf
     if ap_ is not None:
         print(f"ratios of (a'): a'/b = {ap_['tps'] / b:.1f} against the bare loop, "
               f"{ap_['tps'] / bm:.1f} against the loop with metrics; a'/c = "
