@@ -18,6 +18,8 @@ from typing import Any
 
 import numpy as np
 
+from .errors import ConfigError, ConfigTypeError, InputFileError, ResultsFolderError
+
 GAINS_FORMAT = "fasjax-gains/1"
 
 
@@ -28,8 +30,20 @@ def _umask() -> int:
 
 
 def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
-    """Write ``data`` to ``path`` atomically (temporary file, fsync, rename)."""
+    """Write ``data`` to ``path`` atomically (temporary file, fsync, rename).
+
+    A failure of the file system (a read-only or full disk, a file where a folder belongs)
+    raises :class:`~fasjax.errors.ResultsFolderError` naming the path; the file's previous
+    version, if any, is left as it was.
+    """
     path = pathlib.Path(path)
+    try:
+        _write(path, data)
+    except OSError as exc:
+        raise ResultsFolderError(f"cannot write {str(path)!r}: {exc.strerror or exc}") from None
+
+
+def _write(path: pathlib.Path, data: bytes) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
@@ -60,7 +74,7 @@ def atomic_write_text(path: str | os.PathLike, text: str) -> None:
     atomic_write_bytes(path, text.encode("utf-8"))
 
 
-def _json_default(obj: Any) -> Any:
+def json_default(obj: Any) -> Any:
     if isinstance(obj, np.ndarray):
         return obj.tolist()
     if isinstance(obj, np.generic):
@@ -70,23 +84,23 @@ def _json_default(obj: Any) -> Any:
     raise TypeError(f"not JSON serialisable: {type(obj).__name__}")
 
 
-def _clean(obj: Any) -> Any:
+def json_safe(obj: Any) -> Any:
     """Replace non-finite floats by strings so that the JSON stays standard."""
     if isinstance(obj, float | np.floating):
         f = float(obj)
         return f if math.isfinite(f) else ("inf" if f > 0 else "-inf" if f < 0 else "nan")
     if isinstance(obj, Mapping):
-        return {str(k): _clean(v) for k, v in obj.items()}
+        return {str(k): json_safe(v) for k, v in obj.items()}
     if isinstance(obj, list | tuple):
-        return [_clean(v) for v in obj]
+        return [json_safe(v) for v in obj]
     if isinstance(obj, np.ndarray):
-        return _clean(obj.tolist())
+        return json_safe(obj.tolist())
     return obj
 
 
 def atomic_write_json(path: str | os.PathLike, obj: Any) -> None:
     """Write ``obj`` as standard JSON (non-finite floats as "inf"/"-inf"/"nan") atomically."""
-    text = json.dumps(_clean(obj), indent=2, default=_json_default, allow_nan=False)
+    text = json.dumps(json_safe(obj), indent=2, default=json_default, allow_nan=False)
     atomic_write_text(path, text + "\n")
 
 
@@ -104,18 +118,66 @@ def _poles_to_json(poles: Any) -> list:
     return out
 
 
+def _real(where: str, v: Any) -> float:
+    """A finite real number from a gains document (a boolean or a string is not one)."""
+    if isinstance(v, bool) or not isinstance(v, int | float):
+        raise ConfigTypeError(f"{where} must be a number, got {v!r}")
+    f = float(v)
+    if not math.isfinite(f):
+        raise ConfigError(f"{where} must be finite, got {v!r}")
+    return f
+
+
 def _poles_from_json(name: str, values: Any) -> tuple:
     if not isinstance(values, list):
-        raise ValueError(f"{name} must be a list of poles")
-    out = []
+        raise ConfigError(f"{name} must be a list of poles, got {values!r}")
+    out: list[complex | float] = []
     for v in values:
         if isinstance(v, list) and len(v) == 2:
-            out.append(complex(float(v[0]), float(v[1])))
-        elif isinstance(v, int | float):
-            out.append(float(v))
+            re, im = (_real(f"{name}: a pole's part", a) for a in v)
+            out.append(complex(re, im) if im else re)
+        elif isinstance(v, int | float) and not isinstance(v, bool):
+            out.append(_real(name, v))
         else:
-            raise ValueError(f"{name}: each pole is a number or a [re, im] pair, got {v!r}")
+            raise ConfigError(f"{name}: each pole is a number or a [re, im] pair, got {v!r}")
     return tuple(out)
+
+
+#: the settings a gains document carries (keys of :func:`gains_from_document`)
+GAINS_KEYS: tuple[str, ...] = ("x_poles", "z_poles", "epsilon", "mu")
+
+
+def _at(where: str, key: str) -> str:
+    """``gains.epsilon`` for a spec key, ``gains file 'g.json': epsilon`` for a file."""
+    return f"{where}: {key}" if " " in where else f"{where}.{key}"
+
+
+def gains_from_document(doc: Mapping[str, Any], where: str = "gains") -> dict[str, Any]:
+    """The :class:`fasjax.Config` settings of a gains document (the JSON of a
+    ``fasjax-gains/1`` file, or the same keys in a spec), every value typed strictly."""
+    if not isinstance(doc, Mapping):
+        raise ConfigTypeError(f"{where} must be a table of gains, got {doc!r}")
+    missing = [k for k in GAINS_KEYS if k not in doc]
+    if missing:
+        raise ConfigError(f"{where} needs {', '.join(repr(k) for k in missing)} (a gains "
+                          f"document holds {', '.join(GAINS_KEYS)})")
+    return {"x_poles": _poles_from_json(_at(where, "x_poles"), doc["x_poles"]),
+            "z_poles": _poles_from_json(_at(where, "z_poles"), doc["z_poles"]),
+            "epsilon": _real(_at(where, "epsilon"), doc["epsilon"]),
+            "mu": _real(_at(where, "mu"), doc["mu"])}
+
+
+def gains_to_document(settings: Mapping[str, Any]) -> dict[str, Any]:
+    """The JSON form of gain settings (complex poles as [re, im]); refuses non-finite
+    values, which no file could hold and be read back."""
+    doc = {"x_poles": _poles_to_json(settings["x_poles"]),
+           "z_poles": _poles_to_json(settings["z_poles"]),
+           "epsilon": float(settings["epsilon"]), "mu": float(settings["mu"])}
+    values = [v for p in doc["x_poles"] + doc["z_poles"]
+              for v in (p if isinstance(p, list) else [p])] + [doc["epsilon"], doc["mu"]]
+    if not all(math.isfinite(v) for v in values):
+        raise ConfigError(f"gains must be finite to be saved, got {doc}")
+    return doc
 
 
 def save_gains(path: str | os.PathLike, *, x_poles: Any, z_poles: Any, epsilon: float,
@@ -124,10 +186,10 @@ def save_gains(path: str | os.PathLike, *, x_poles: Any, z_poles: Any, epsilon: 
 
     The file holds the eigenvalues (complex ones as [re, im]), eps and mu, plus any
     JSON-serialisable metadata (how they were obtained). :func:`load_gains` reads it back.
+    Non-finite values are refused (:class:`~fasjax.errors.ConfigError`).
     """
-    doc = {"format": GAINS_FORMAT, "x_poles": _poles_to_json(x_poles),
-           "z_poles": _poles_to_json(z_poles), "epsilon": float(epsilon), "mu": float(mu),
-           "meta": meta}
+    doc = {"format": GAINS_FORMAT, **gains_to_document(
+        {"x_poles": x_poles, "z_poles": z_poles, "epsilon": epsilon, "mu": mu}), "meta": meta}
     atomic_write_json(path, doc)
 
 
@@ -139,13 +201,18 @@ def load_gains(path: str | os.PathLike) -> dict[str, Any]:
     """
     p = pathlib.Path(path)
     try:
-        doc = json.loads(p.read_text())
+        doc = json.loads(p.read_text(encoding="utf-8"))
     except FileNotFoundError:
-        raise FileNotFoundError(f"gains file {str(p)!r} does not exist") from None
-    except json.JSONDecodeError as exc:
-        raise ValueError(f"gains file {str(p)!r} is not valid JSON: {exc}") from None
+        raise InputFileError(f"gains file {str(p)!r} does not exist") from None
+    except IsADirectoryError:
+        raise InputFileError(f"gains file {str(p)!r} is a folder, not a file") from None
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"gains file {str(p)!r} is not valid JSON: {exc}") from None
+    except RecursionError:
+        raise ConfigError(f"gains file {str(p)!r} is nested too deeply") from None
+    except OSError as exc:
+        raise InputFileError(f"cannot read the gains file {str(p)!r}: "
+                             f"{exc.strerror or exc}") from None
     if not isinstance(doc, dict) or doc.get("format") != GAINS_FORMAT:
-        raise ValueError(f"{str(p)!r} is not a {GAINS_FORMAT} gains file")
-    return {"x_poles": _poles_from_json("x_poles", doc.get("x_poles")),
-            "z_poles": _poles_from_json("z_poles", doc.get("z_poles")),
-            "epsilon": float(doc["epsilon"]), "mu": float(doc["mu"])}
+        raise ConfigError(f"{str(p)!r} is not a {GAINS_FORMAT} gains file")
+    return gains_from_document(doc, f"gains file {str(p)!r}")
