@@ -39,6 +39,7 @@ import numpy as np  # noqa: E402
 from scipy.integrate import solve_ivp  # noqa: E402
 
 import fasjax as fj  # noqa: E402
+from fasjax._rollout import CPU_COMPILER_OPTIONS  # noqa: E402
 from fasjax.sweep.workers import schedulable_cpus  # noqa: E402
 
 
@@ -205,8 +206,8 @@ def bench_gradient(cfg: fj.Config, B: int, t_final: float, dt: float, block: int
         return jnp.mean(m["rms_ex"] ** 2 + m["rms_ez"] ** 2)
 
     p0 = jnp.asarray(list(cfg.x_poles) + list(cfg.z_poles) + [np.log(cfg.epsilon)], jnp.float32)
-    options = {"fast": dict(fj.CPU_COMPILER_OPTIONS), None: None,
-               "older": dict(fj.CPU_COMPILER_OPTIONS, xla_cpu_use_fusion_emitters=False)}
+    options = {"fast": dict(CPU_COMPILER_OPTIONS), None: None,
+               "older": dict(CPU_COMPILER_OPTIONS, xla_cpu_use_fusion_emitters=False)}
     what = {"loss": loss, "jacfwd": jax.jacfwd(loss), "grad": jax.grad(loss),
             "stages": jax.grad(lambda p: loss(p, "stages"))}
     fns = {}

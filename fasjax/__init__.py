@@ -6,7 +6,7 @@ Data flow: configuration (:func:`paper_setup`, :class:`Config`) -> gain design
 (:func:`simulate`, :func:`simulate_batch`, :func:`rollout`) -> metrics -> report.
 """
 
-from . import families
+from . import errors, families
 from ._config import (
     GAIN_PRESETS,
     PRINTED_X_POLES,
@@ -19,19 +19,12 @@ from ._config import (
     make_controller,
     paper_setup,
 )
-from ._controller import (
-    Controller,
-    ControlOutput,
-    FASController,
-    FASTerms,
-    fas_inputs,
-    fas_law,
-)
-from ._derivatives import time_derivatives
+from ._controller import Controller, ControlOutput, FASController, fas_law
 from ._disturbance import (
     BandLimited,
     Bias,
     Disturbance,
+    FourierSeries,
     Gust,
     NoDisturbance,
     Sinusoid,
@@ -54,13 +47,7 @@ from ._gains import (
     lyapunov_P,
     p_last_column,
 )
-from ._io import (
-    atomic_write_json,
-    atomic_write_npz,
-    atomic_write_text,
-    load_gains,
-    save_gains,
-)
+from ._io import load_gains, save_gains
 from ._metrics import METRIC_DOCS, Certificate, lyapunov_value, theorem1_envelope
 from ._plant import (
     INPUT_NAMES,
@@ -79,7 +66,7 @@ from ._reference import (
     reference_derivatives,
 )
 from ._results import BatchResult, SimulationResult
-from ._rollout import CPU_COMPILER_OPTIONS, Options, Scenario, Shared
+from ._rollout import Options, Scenario, Shared
 from ._sensor import SensorNoise
 from ._simulate import (
     make_scenarios,
@@ -89,28 +76,41 @@ from ._simulate import (
     simulate_batch,
     steps_for,
 )
+from .errors import ConfigError, FasjaxError, ResultsFolderError, SpecError
 
 __version__ = "0.1.0"
 
+#: what a user calls; internals (atomic writes, compiler options, adjoint hooks, the law's
+#: intermediate terms) stay importable from their modules
 __all__ = [
-    "GAIN_PRESETS", "PRINTED_X_POLES", "PRINTED_Z_POLES", "STATED_X_POLES", "STATED_Z_POLES",
-    "Config", "controller_from_gains", "design", "make_controller", "paper_setup",
-    "ControlOutput", "Controller", "FASController", "FASTerms", "fas_inputs", "fas_law",
-    "time_derivatives",
-    "BandLimited", "Bias", "Disturbance", "Gust", "NoDisturbance", "Sinusoid", "Step", "SumOf",
-    "paper_disturbance", "families", "SensorNoise",
-    "ChannelGains", "FASGains", "characteristic_coefficients", "companion", "compensator_gain",
-    "condition1_margin", "design_channel", "design_gains", "eigvec_P", "lemma2_gains",
-    "lemma2_V", "lyapunov_P", "p_last_column", "METRIC_DOCS", "Certificate", "lyapunov_value",
-    "theorem1_envelope", "INPUT_NAMES", "STATE_NAMES", "PlantParams", "inputs_from_thrusts",
-    "plant_rhs", "plant_rhs_thrusts", "thrusts_from_inputs", "CallableReference",
-    "FigureEight", "PaperReference", "Setpoint", "reference_derivatives", "BatchResult",
-    "SimulationResult", "CPU_COMPILER_OPTIONS", "Options", "Scenario", "Shared",
-    "make_scenarios", "make_shared",
-    "rollout", "simulate", "simulate_batch", "steps_for", "atomic_write_json",
-    "atomic_write_npz", "atomic_write_text", "load_gains", "save_gains",
+    # the paper's setup and the configuration
+    "Config", "paper_setup", "GAIN_PRESETS", "PRINTED_X_POLES", "PRINTED_Z_POLES",
+    "STATED_X_POLES", "STATED_Z_POLES",
+    # gain design (Lemma 2, Condition 1, eq. 28, eq. 30)
+    "design", "design_gains", "design_channel", "FASGains", "ChannelGains", "lemma2_gains",
+    "lemma2_V", "characteristic_coefficients", "companion", "condition1_margin",
+    "lyapunov_P", "eigvec_P", "p_last_column", "compensator_gain",
+    # controllers
+    "make_controller", "controller_from_gains", "FASController", "Controller",
+    "ControlOutput", "fas_law",
+    # rollouts and their options
+    "simulate", "simulate_batch", "rollout", "make_scenarios", "make_shared", "Options",
+    "Scenario", "Shared", "steps_for",
+    # results and metrics
+    "SimulationResult", "BatchResult", "METRIC_DOCS", "Certificate", "lyapunov_value",
+    "theorem1_envelope",
+    # plant, reference, disturbances, sensors
+    "PlantParams", "plant_rhs", "plant_rhs_thrusts", "thrusts_from_inputs",
+    "inputs_from_thrusts", "STATE_NAMES", "INPUT_NAMES", "PaperReference", "FigureEight",
+    "Setpoint", "CallableReference", "reference_derivatives", "Disturbance",
+    "NoDisturbance", "Sinusoid", "Bias", "Step", "Gust", "BandLimited", "SumOf", "FourierSeries",
+    "paper_disturbance", "SensorNoise", "families",
+    # gains files
+    "load_gains", "save_gains",
+    # errors
+    "errors", "FasjaxError", "SpecError", "ConfigError", "ResultsFolderError",
 ]
 
-from . import baselines, controllers, sweep  # noqa: E402  (they build on the names above)
+from . import baselines, compare, controllers, falsify, sweep  # noqa: E402  (they build on the above)
 
-__all__ += ["baselines", "controllers", "sweep"]
+__all__ += ["baselines", "compare", "controllers", "falsify", "sweep"]

@@ -9,7 +9,6 @@ is built, so a bad setting fails with a sentence naming it before anything is co
 from __future__ import annotations
 
 import dataclasses
-import difflib
 import math
 from collections.abc import Callable
 from typing import Any
@@ -31,6 +30,8 @@ from ._gains import (
 )
 from ._plant import PlantParams
 from ._reference import PaperReference
+from ._spec import nearest
+from .errors import ConfigError, ConfigTypeError
 
 #: closed-loop eigenvalues whose Lemma 2 gains are the ones printed in Section 5
 PRINTED_X_POLES: tuple[float, ...] = (-1.0, -1.5, -2.0, -2.5)
@@ -48,11 +49,11 @@ def _positive(name: str, value: Any, *, allow_zero: bool = False) -> float:
     try:
         v = float(value)
     except (TypeError, ValueError):
-        raise TypeError(f"{name} must be a real number, got {value!r}") from None
+        raise ConfigTypeError(f"{name} must be a real number, got {value!r}") from None
     ok = v >= 0 if allow_zero else v > 0
     if not (math.isfinite(v) and ok):
         rng = ">= 0" if allow_zero else "> 0"
-        raise ValueError(f"{name} must be finite and {rng}, got {value!r}")
+        raise ConfigError(f"{name} must be finite and {rng}, got {value!r}")
     return v
 
 
@@ -60,7 +61,7 @@ def _poles_tuple(name: str, value: Any) -> tuple:
     try:
         poles = tuple(complex(p) for p in np.ravel(np.asarray(value)))
     except (TypeError, ValueError):
-        raise TypeError(f"{name} must be a sequence of numbers, got {value!r}") from None
+        raise ConfigTypeError(f"{name} must be a sequence of numbers, got {value!r}") from None
     return tuple(p.real if p.imag == 0 else p for p in poles)
 
 
@@ -126,19 +127,21 @@ class Config:
             set_(self, name, _positive(name, getattr(self, name)))
         if self.plant is not None:
             if not isinstance(self.plant, PlantParams):
-                raise TypeError(f"plant must be a fasjax.PlantParams or None, got {self.plant!r}")
+                raise ConfigTypeError(f"plant must be a fasjax.PlantParams or None, got "
+                                      f"{self.plant!r}")
             for name in ("mass", "inertia", "gravity"):
                 vals = np.asarray(getattr(self.plant, name), dtype=float)
                 if not (np.all(np.isfinite(vals)) and np.all(vals > 0)):
-                    raise ValueError(f"plant.{name} must be finite and > 0, got {vals}")
+                    raise ConfigError(f"plant.{name} must be finite and > 0, got {vals}")
         set_(self, "x_poles", _poles_tuple("x_poles", self.x_poles))
         set_(self, "z_poles", _poles_tuple("z_poles", self.z_poles))
         if self.gain_method not in GAIN_METHODS:
-            raise ValueError(f"gain_method must be one of {GAIN_METHODS}, got {self.gain_method!r}")
+            raise ConfigError(f"gain_method must be one of {GAIN_METHODS}, got "
+                              f"{self.gain_method!r}")
         if self.p_method not in P_METHODS:
-            raise ValueError(f"p_method must be one of {P_METHODS}, got {self.p_method!r}")
+            raise ConfigError(f"p_method must be one of {P_METHODS}, got {self.p_method!r}")
         if self.eq19 not in EQ19_VARIANTS:
-            raise ValueError(f"eq19 must be one of {EQ19_VARIANTS}, got {self.eq19!r}")
+            raise ConfigError(f"eq19 must be one of {EQ19_VARIANTS}, got {self.eq19!r}")
         need_v = self.gain_method == "lemma2" or self.p_method == "eigvec"
         for name, n in (("x_poles", 4), ("z_poles", 2)):
             check_poles(name, getattr(self, name), n, need_distinct=need_v)
@@ -146,34 +149,35 @@ class Config:
         for name, n in (("x_Z", 4), ("z_Z", 2)):
             z = tuple(float(v) for v in np.ravel(np.asarray(getattr(self, name), dtype=float)))
             if len(z) != n:
-                raise ValueError(f"{name} must hold {n} numbers, got {z}")
+                raise ConfigError(f"{name} must hold {n} numbers, got {z}")
             set_(self, name, z)
         if need_v:
             check_lemma2_V("x_Z", self.x_Z, self.x_poles)
             check_lemma2_V("z_Z", self.z_Z, self.z_poles)
         rho = tuple(np.ravel(np.asarray(self.rho, dtype=float)))
         if len(rho) != 2:
-            raise ValueError(f"rho must be a pair (rho1, rho2), got {self.rho!r}")
+            raise ConfigError(f"rho must be a pair (rho1, rho2), got {self.rho!r}")
         set_(self, "rho", tuple(_positive(f"rho[{i}]", r, allow_zero=True)
                                 for i, r in enumerate(rho)))
         u_max = tuple(np.ravel(np.asarray(self.u_max, dtype=float)))
         if len(u_max) != 2:
-            raise ValueError(f"u_max must be a pair (u1_max, u2_max), got {self.u_max!r}")
+            raise ConfigError(f"u_max must be a pair (u1_max, u2_max), got {self.u_max!r}")
         set_(self, "u_max", tuple(_positive(f"u_max[{i}]", u) for i, u in enumerate(u_max)))
         if self.control_period is not None:
             set_(self, "control_period", _positive("control_period", self.control_period))
         tl = float(self.theta_limit)
         if not 0 < tl < math.pi / 2:
-            raise ValueError(f"theta_limit must lie in (0, pi/2) rad, got {self.theta_limit!r}")
+            raise ConfigError(f"theta_limit must lie in (0, pi/2) rad, got {self.theta_limit!r}")
         set_(self, "theta_limit", tl)
         if not callable(self.reference):
-            raise TypeError(f"reference must be callable t -> (x*, z*), got {self.reference!r}")
+            raise ConfigTypeError(f"reference must be callable t -> (x*, z*), got "
+                                  f"{self.reference!r}")
         if self.disturbance is not None and not callable(self.disturbance):
-            raise TypeError("disturbance must be a callable t -> (d1, d2, d3) or None, got "
-                            f"{self.disturbance!r}")
+            raise ConfigTypeError("disturbance must be a callable t -> (d1, d2, d3) or None, got "
+                                  f"{self.disturbance!r}")
         for name in ("robust", "saturate"):
             if not isinstance(getattr(self, name), bool | np.bool_):
-                raise TypeError(f"{name} must be True or False, got {getattr(self, name)!r}")
+                raise ConfigTypeError(f"{name} must be True or False, got {getattr(self, name)!r}")
             set_(self, name, bool(getattr(self, name)))
 
     def replace(self, **changes: Any) -> Config:
@@ -181,10 +185,10 @@ class Config:
         names = [f.name for f in dataclasses.fields(self)]
         for key in changes:
             if key not in names:
-                near = difflib.get_close_matches(key, names, n=1)
-                hint = f"; did you mean {near[0]!r}?" if near else ""
-                raise TypeError(f"Config has no setting {key!r}{hint} Valid settings: "
-                                f"{', '.join(names)}")
+                near = nearest(key, names)
+                hint = f"; did you mean {near!r}?" if near is not None else ""
+                raise ConfigTypeError(f"Config has no setting {key!r}{hint} Valid settings: "
+                                      f"{', '.join(names)}")
         return dataclasses.replace(self, **changes)
 
     @property
@@ -227,7 +231,7 @@ def paper_setup(gains: str = "printed", **changes: Any) -> Config:
         **changes: any further :class:`Config` settings.
     """
     if gains not in GAIN_PRESETS:
-        raise ValueError(f"gains must be one of {tuple(GAIN_PRESETS)}, got {gains!r}")
+        raise ConfigError(f"gains must be one of {tuple(GAIN_PRESETS)}, got {gains!r}")
     xp, zp = GAIN_PRESETS[gains]
     return Config(x_poles=xp, z_poles=zp).replace(**changes)
 

@@ -3,7 +3,8 @@ P_L (eq. 30) and the robust compensator gain (rho^2 / 4 eps) P_L^T (eqs. 7, 9, 1
 
 Every function here is written in ``jax.numpy`` so that gradients flow from the closed-loop
 eigenvalues, mu and eps to the feedback gains; the ``check_*`` functions run on concrete
-values before anything is compiled and raise ``ValueError`` with a sentence saying what to do.
+values before anything is compiled and raise :class:`~fasjax.errors.ConfigError` (a
+``ValueError``) with a sentence saying what to do.
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ from jax import Array
 from jax.typing import ArrayLike
 
 from ._pytree import pytree_dataclass, static
+from .errors import ConfigError
 
 P_METHODS: tuple[str, ...] = ("lyapunov", "eigvec")
 GAIN_METHODS: tuple[str, ...] = ("lemma2", "polynomial")
@@ -235,7 +237,7 @@ def check_condition1(name: str, poles: Sequence[complex], mu: float) -> None:
     """Raise ValueError unless every pole satisfies Condition 1: Re(lambda) < -mu/2."""
     worst = max(np.real(np.asarray(poles, dtype=complex)))
     if not worst < -mu / 2:
-        raise ValueError(
+        raise ConfigError(
             f"{name} = {tuple(poles)} violates Condition 1 for mu = {mu}: every pole needs "
             f"Re(lambda) < -mu/2 = {-mu / 2:g}, but the largest real part is {worst:g}. "
             f"Move the poles left or choose mu < {-2 * worst:g}.")
@@ -246,19 +248,19 @@ def check_poles(name: str, poles: Sequence[complex], n: int, *, need_distinct: b
     V of eq. 24 must be inverted) repeated poles."""
     p = np.asarray(poles, dtype=complex)
     if p.shape != (n,):
-        raise ValueError(f"{name} must hold exactly {n} poles, got {len(p)}: {tuple(poles)}")
+        raise ConfigError(f"{name} must hold exactly {n} poles, got {len(p)}: {tuple(poles)}")
     if not np.all(np.isfinite(p)):
-        raise ValueError(f"{name} must be finite, got {tuple(poles)}")
+        raise ConfigError(f"{name} must be finite, got {tuple(poles)}")
     if np.any(np.abs(p.imag) > 0):
         for value in p[np.abs(p.imag) > 0]:
             if not np.any(np.isclose(p, np.conj(value), rtol=1e-12, atol=1e-12)):
-                raise ValueError(f"{name}: complex pole {value} needs its conjugate in the "
-                                 "list, so that the gains are real")
+                raise ConfigError(f"{name}: complex pole {value} needs its conjugate in the "
+                                  "list, so that the gains are real")
     if need_distinct:
         for i in range(n):
             for j in range(i + 1, n):
                 if abs(p[i] - p[j]) <= 1e-9 * max(1.0, abs(p[i])):
-                    raise ValueError(
+                    raise ConfigError(
                         f"{name} = {tuple(poles)} repeats the pole {p[i]}: Lemma 2 with a "
                         "diagonal F needs distinct eigenvalues (det V != 0, eq. 25). Separate "
                         "the poles, or use gain_method='polynomial' with p_method='lyapunov'.")
@@ -268,5 +270,5 @@ def check_lemma2_V(name: str, Z: ArrayLike, poles: ArrayLike) -> None:
     """Raise ValueError if det V(Z, F) = 0 (eq. 25) to working precision."""
     V = lemma2_V(np.asarray(Z, dtype=complex), np.diag(np.asarray(poles, complex)))
     if not np.isfinite(np.linalg.cond(V)) or np.linalg.cond(V) > 1e12:
-        raise ValueError(f"{name}: V(Z, F) of eq. (24) is singular for Z = {tuple(np.real(Z))} "
-                         "(eq. 25 needs det V != 0); choose Z with no zero entry")
+        raise ConfigError(f"{name}: V(Z, F) of eq. (24) is singular for Z = {tuple(np.real(Z))} "
+                          "(eq. 25 needs det V != 0); choose Z with no zero entry")

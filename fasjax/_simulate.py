@@ -16,6 +16,7 @@ from ._metrics import DIAGNOSTICS, Certificate
 from ._plant import PlantParams
 from ._results import BatchResult, SimulationResult, make_signals
 from ._rollout import Options, Scenario, Shared, no_disturbance_if_none, run_batch
+from .errors import ConfigError, ConfigTypeError
 
 
 def default_dtype() -> Any:
@@ -29,10 +30,10 @@ def resolve_dtype(x0: Any, dtype: Any = None) -> Any:
     if dtype is not None:
         dt = np.dtype(dtype)
         if dt not in (np.float32, np.float64):
-            raise ValueError(f"dtype must be float32 or float64, got {dtype!r}")
+            raise ConfigError(f"dtype must be float32 or float64, got {dtype!r}")
         if dt == np.float64 and default_dtype() != np.float64:
-            raise ValueError("dtype=float64 needs jax_enable_x64: call "
-                             "jax.config.update('jax_enable_x64', True) first")
+            raise ConfigError("dtype=float64 needs jax_enable_x64: call "
+                              "jax.config.update('jax_enable_x64', True) first")
         return dt
     a = np.asarray(x0)
     if default_dtype() == np.float64 and a.dtype == np.float64:
@@ -62,8 +63,8 @@ def steps_for(t_final: Any, dt: Any, *, name: str = "t_final") -> int:
     t_final = _finite_positive(name, t_final)
     n = round(t_final / dt)
     if n < 1 or abs(n * dt - t_final) > 1e-9 * max(1.0, t_final):
-        raise ValueError(f"{name} = {t_final} must be a positive integer multiple of dt = {dt} "
-                         f"(nearest: {max(n, 1) * dt:g})")
+        raise ConfigError(f"{name} = {t_final} must be a positive integer multiple of dt = {dt} "
+                          f"(nearest: {max(n, 1) * dt:g})")
     return n
 
 
@@ -71,9 +72,9 @@ def _finite_positive(name: str, value: Any) -> float:
     try:
         v = float(value)
     except (TypeError, ValueError):
-        raise TypeError(f"{name} must be a real number, got {value!r}") from None
+        raise ConfigTypeError(f"{name} must be a real number, got {value!r}") from None
     if not (math.isfinite(v) and v > 0):
-        raise ValueError(f"{name} must be finite and > 0, got {value!r}")
+        raise ConfigError(f"{name} must be finite and > 0, got {value!r}")
     return v
 
 
@@ -87,17 +88,18 @@ def control_steps(cfg: Config, dt: float) -> int:
 def check_initial_states(x0s: np.ndarray, theta_limit: float, name: str = "x0") -> None:
     """Raise ValueError for a non-finite entry or |theta0| >= theta_limit (< pi/2)."""
     if x0s.shape[-1:] != (6,):
-        raise ValueError(f"{name} must have 6 entries per state (x, z, theta, xdot, zdot, "
-                         f"thetadot), got shape {x0s.shape}")
+        raise ConfigError(f"{name} must have 6 entries per state (x, z, theta, xdot, zdot, "
+                          f"thetadot), got shape {x0s.shape}")
     bad = ~np.all(np.isfinite(x0s), axis=-1)
     if np.any(bad):
         idx = np.argwhere(np.atleast_1d(bad))[0].tolist()
-        raise ValueError(f"{name} must be finite; entry {idx} is {x0s[tuple(idx)] if idx else x0s}")
+        raise ConfigError(f"{name} must be finite; entry {idx} is "
+                          f"{x0s[tuple(idx)] if idx else x0s}")
     theta = np.abs(x0s[..., 2])
     if np.any(theta >= theta_limit):
         worst = float(np.max(theta))
-        raise ValueError(f"{name}: |theta0| = {worst:g} rad must be < theta_limit = "
-                         f"{theta_limit:g} rad (< pi/2, Assumption 2)")
+        raise ConfigError(f"{name}: |theta0| = {worst:g} rad must be < theta_limit = "
+                          f"{theta_limit:g} rad (< pi/2, Assumption 2)")
 
 
 def make_shared(cfg: Config, dt: Any, *, gains: FASGains | None = None,
@@ -125,8 +127,8 @@ def _batch_size_of(tree: Any, name: str, batch: int) -> None:
     for leaf in jax.tree_util.tree_leaves(tree):
         shape = np.shape(leaf)
         if not shape or shape[0] != batch:
-            raise ValueError(f"{name}: every array must have a leading batch axis of length "
-                             f"{batch} (the number of initial states), found shape {shape}")
+            raise ConfigError(f"{name}: every array must have a leading batch axis of length "
+                              f"{batch} (the number of initial states), found shape {shape}")
 
 
 def make_scenarios(cfg: Config, x0s: Any, disturbances: Any = None, *, plants: Any = None,
@@ -143,30 +145,31 @@ def make_scenarios(cfg: Config, x0s: Any, disturbances: Any = None, *, plants: A
     """
     x0s = np.asarray(x0s, dtype=float)
     if x0s.ndim != 2 or x0s.shape[1] != 6:
-        raise ValueError(f"x0s must have shape (B, 6), got {x0s.shape}")
+        raise ConfigError(f"x0s must have shape (B, 6), got {x0s.shape}")
     batch = x0s.shape[0]
     if batch < 1:
-        raise ValueError("x0s must hold at least one initial state")
+        raise ConfigError("x0s must hold at least one initial state")
     check_initial_states(x0s, cfg.theta_limit, "x0s")
 
     dist = None
     if disturbances is not None:
         if not callable(disturbances):
-            raise TypeError(f"disturbances must be a callable disturbance pytree, got "
-                            f"{type(disturbances).__name__}")
+            raise ConfigTypeError(f"disturbances must be a callable disturbance pytree, got "
+                                  f"{type(disturbances).__name__}")
         _batch_size_of(disturbances, "disturbances", batch)
         dist = disturbances
     plant = None
     if plants is not None:
         if not isinstance(plants, PlantParams):
-            raise TypeError(f"plants must be a fasjax.PlantParams, got {type(plants).__name__}")
+            raise ConfigTypeError(f"plants must be a fasjax.PlantParams, got "
+                                  f"{type(plants).__name__}")
         plant = jax.tree_util.tree_map(
             lambda a: np.broadcast_to(np.asarray(a), (batch,)) if np.ndim(a) == 0 else a, plants)
         _batch_size_of(plant, "plants", batch)
         for name in ("mass", "inertia", "gravity"):
             vals = getattr(plant, name)
             if not isinstance(vals, jax.core.Tracer) and not np.all(np.asarray(vals) > 0):
-                raise ValueError(f"plants.{name} must be > 0 everywhere")
+                raise ConfigError(f"plants.{name} must be > 0 everywhere")
     if sensors is not None:
         _batch_size_of(sensors, "sensors", batch)
     scen = Scenario(x0=x0s, disturbance=dist, plant=plant, sensor=sensors)
@@ -216,16 +219,16 @@ def _options(cfg: Config, dt: float, t_final: float, save_every: int, diagnostic
              block: int, keep: bool, diagnostics_every: int = 1) -> Options:
     n = steps_for(t_final, dt)
     if diagnostics not in DIAGNOSTICS:
-        raise ValueError(f"diagnostics must be one of {DIAGNOSTICS}, got {diagnostics!r}")
+        raise ConfigError(f"diagnostics must be one of {DIAGNOSTICS}, got {diagnostics!r}")
     if not isinstance(save_every, int | np.integer) or save_every < 1:
-        raise ValueError(f"save_every must be a positive integer, got {save_every!r}")
+        raise ConfigError(f"save_every must be a positive integer, got {save_every!r}")
     if keep and n % save_every:
-        raise ValueError(f"save_every = {save_every} must divide the number of steps {n}")
+        raise ConfigError(f"save_every = {save_every} must divide the number of steps {n}")
     if not isinstance(block, int | np.integer) or block < 1:
-        raise ValueError(f"block must be a positive integer, got {block!r}")
+        raise ConfigError(f"block must be a positive integer, got {block!r}")
     if not isinstance(diagnostics_every, int | np.integer) or diagnostics_every < 1:
-        raise ValueError(f"diagnostics_every must be a positive integer, got "
-                         f"{diagnostics_every!r}")
+        raise ConfigError(f"diagnostics_every must be a positive integer, got "
+                          f"{diagnostics_every!r}")
     return Options(n_steps=n, save_every=int(save_every) if keep else 0,
                    control_every=control_steps(cfg, dt), saturate=cfg.saturate,
                    diagnostics=diagnostics, block=int(block),
@@ -249,7 +252,7 @@ def simulate(cfg: Config, x0: Any, t_final: float = 20.0, dt: float = 1e-3, *,
     """
     x0a = np.asarray(x0, dtype=float)
     if x0a.shape != (6,):
-        raise ValueError(f"x0 must have shape (6,), got {x0a.shape}")
+        raise ConfigError(f"x0 must have shape (6,), got {x0a.shape}")
     check_initial_states(x0a, cfg.theta_limit)
     dtype = resolve_dtype(x0, dtype)
     opts = _options(cfg, dt, t_final, save_every, diagnostics, 1, keep=True)

@@ -1,8 +1,14 @@
 """The ``fasjax`` command line: ``fasjax <command> [options]``.
 
 Each command lives in ``fasjax/commands/<name>.py`` and offers ``add_arguments(parser)`` and
-``run(args) -> int``. A user's mistake ends with a one-line message and exit status 2, never
-a traceback (set ``FASJAX_DEBUG=1`` to see the traceback anyway).
+``run(args) -> int``; it only parses its arguments and calls the library. The options every
+command shares (``--out``, ``--precision``, ``--fresh``, ``--quiet``) come from
+:func:`add_common_options`, so that they mean the same everywhere.
+
+Errors: a user's mistake raises a :class:`fasjax.errors.FasjaxError` anywhere in the library;
+the command line prints it as one line and exits with status 2. Any other exception is a bug
+and keeps its traceback (exit status 1). ``KeyboardInterrupt`` exits with 130, keeping what
+was finished.
 """
 
 from __future__ import annotations
@@ -14,19 +20,19 @@ import sys
 from collections.abc import Sequence
 from typing import NoReturn
 
+from .errors import FasjaxError
+
 #: command name -> (module, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
     "reproduce": ("fasjax.commands.reproduce",
                   "reproduce the paper's Section 5 (Figs. 2-5, error table) and audit it"),
     "sweep": ("fasjax.commands.sweep", "Monte-Carlo robustness sweep from a TOML spec"),
-    "tune": ("fasjax.commands.tune", "tune the F eigenvalues and eps by gradient descent"),
+    "tune": ("fasjax.commands.tune", "tune the controller's design by gradient descent"),
     "compare": ("fasjax.commands.compare",
                 "compare the FAS controller with cascaded PID and ESO baselines"),
+    "falsify": ("fasjax.commands.falsify",
+                "search for worst-case disturbances by gradient ascent through the rollout"),
 }
-
-
-class UsageError(Exception):
-    """A mistake in the user's input: reported in one line, exit status 2."""
 
 
 class _Parser(argparse.ArgumentParser):
@@ -34,6 +40,26 @@ class _Parser(argparse.ArgumentParser):
 
     def error(self, message: str) -> NoReturn:
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+def add_common_options(parser: argparse.ArgumentParser, *, out_help: str,
+                       precision_default: str | None = None, fresh: bool = True,
+                       out_required: bool = True) -> None:
+    """The options every command takes, named and meaning the same everywhere.
+
+    ``--precision`` overrides the spec's ``precision`` (``precision_default`` names the
+    command's default when it has no spec, for the help text).
+    """
+    parser.add_argument("--out", required=out_required, metavar="DIR", help=out_help)
+    default = f" (default: {precision_default})" if precision_default else \
+        " (default: the spec's precision)"
+    parser.add_argument("--precision", choices=("float32", "float64"), default=None,
+                        help="floating-point precision of the simulation" + default)
+    if fresh:
+        parser.add_argument("--fresh", action="store_true",
+                            help="discard this command's earlier results in --out and start "
+                                 "over (other files in the folder are kept)")
+    parser.add_argument("--quiet", action="store_true", help="no progress output")
 
 
 def use_all_cpu_cores() -> None:
@@ -56,17 +82,10 @@ def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(
         prog="fasjax", description="Robust FAS control of a planar quadrotor, in JAX.")
     parser.add_argument("--version", action="store_true", help="print the version and exit")
-    parser.add_argument("--x64", action="store_true", help="simulate in float64")
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     for name, (module, help_text) in COMMANDS.items():
         p = sub.add_parser(name, help=help_text, description=help_text)
-        try:
-            mod = importlib.import_module(module)
-        except ModuleNotFoundError as exc:
-            if exc.name != module:
-                raise
-            p.set_defaults(_missing=name)
-            continue
+        mod = importlib.import_module(module)
         mod.add_arguments(p)
         p.set_defaults(_run=mod.run)
     return parser
@@ -85,34 +104,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.command is None:
         parser.print_help()
         return 2
-    if getattr(args, "_missing", None):
-        print(f"fasjax: the '{args._missing}' command is not available in this build",
-              file=sys.stderr)
-        return 2
-    if args.x64:
-        import jax
-
-        jax.config.update("jax_enable_x64", True)
     try:
         return int(args._run(args) or 0)
-    except (UsageError, ValueError, TypeError, FileNotFoundError, PermissionError) as exc:
-        if os.environ.get("FASJAX_DEBUG") or (
-                isinstance(exc, TypeError | ValueError) and not _from_user_input(exc)):
+    except FasjaxError as exc:
+        if os.environ.get("FASJAX_DEBUG"):
             raise
-        print(f"fasjax {args.command}: error: {exc}", file=sys.stderr)
+        message = " ".join(str(exc).split())  # one line, whatever the message holds
+        print(f"fasjax {args.command}: error: {message}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(f"fasjax {args.command}: interrupted; finished work is kept", file=sys.stderr)
         return 130
-
-
-def _from_user_input(exc: BaseException) -> bool:
-    """Our own validation errors are user errors; anything raised deep inside JAX is a bug."""
-    tb = exc.__traceback__
-    while tb is not None and tb.tb_next is not None:
-        tb = tb.tb_next
-    filename = tb.tb_frame.f_code.co_filename if tb is not None else ""
-    return "fasjax" in filename or "tuning" in filename or isinstance(exc, UsageError)
 
 
 if __name__ == "__main__":

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 import fasjax as fj
+from fasjax._derivatives import time_derivatives
 from fasjax.baselines import (
     CascadedGains,
     atan2_derivatives,
@@ -100,7 +101,7 @@ def test_atan2_derivatives_match_autodiff():
     D = np.array([9.1, 0.7, -2.0])
     fn = lambda t: jnp.arctan2(N[0] + N[1] * t + N[2] * t * t / 2,  # noqa: E731
                                D[0] + D[1] * t + D[2] * t * t / 2)
-    want = fj.time_derivatives(fn, jnp.asarray(0.0), 2)
+    want = time_derivatives(fn, jnp.asarray(0.0), 2)
     got = atan2_derivatives(*(jnp.asarray(v) for v in (N[0], D[0], N[1], D[1], N[2], D[2])))
     np.testing.assert_allclose(np.asarray(got), np.asarray(want[1:]), rtol=1e-12)
 

@@ -9,6 +9,7 @@ from fasjax.cli import main
 from fasjax.controllers import get_controller
 
 ARGS = ["--controllers", "fas_nominal,eso_fas", "--t-final", "1.0", "--dt", "0.002",
+        "--precision", "float64",
         "--batch", "3", "--batch-t-final", "1.0", "--seed", "3"]
 
 

@@ -8,6 +8,7 @@ import pytest
 from scipy.linalg import expm
 
 import fasjax as fj
+from fasjax._controller import fas_inputs
 
 OFF_REFERENCE = [
     np.array([0.3, 1.5, 1.0, -0.2, 0.4, 0.5]),     # |theta| = 1 rad
@@ -147,7 +148,7 @@ def test_hand_written_adjoint_of_the_law_matches_autodiff_and_central_difference
             return lam[0] * t.u1 + lam[1] * t.u2
 
         def by_hand(*a):
-            u1, u2 = fj.fas_inputs(*a, cos_min, 0.0)
+            u1, u2 = fas_inputs(*a, cos_min, 0.0)
             return lam[0] * u1 + lam[1] * u2
 
         assert float(by_hand(*args)) == pytest.approx(float(by_law(*args)), rel=1e-14)

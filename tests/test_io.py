@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 import fasjax as fj
+from fasjax._io import atomic_write_json, atomic_write_npz
 
 
 def test_gains_file_round_trip_including_complex_poles(tmp_path):
@@ -32,13 +33,13 @@ def test_gains_file_errors(tmp_path):
 
 def test_atomic_write_leaves_no_temporary_and_replaces_whole(tmp_path):
     path = tmp_path / "a.npz"
-    fj.atomic_write_npz(path, {"x": np.arange(3)})
-    fj.atomic_write_npz(path, {"x": np.arange(5)})
+    atomic_write_npz(path, {"x": np.arange(3)})
+    atomic_write_npz(path, {"x": np.arange(5)})
     with np.load(path, allow_pickle=False) as z:
         np.testing.assert_array_equal(z["x"], np.arange(5))
     assert os.listdir(tmp_path) == ["a.npz"]
     mask = os.umask(0)
     os.umask(mask)
     assert os.stat(path).st_mode & 0o777 == 0o666 & ~mask  # as a plain open() would make it
-    fj.atomic_write_json(tmp_path / "b.json", {"v": float("inf"), "w": np.float32(2.0)})
+    atomic_write_json(tmp_path / "b.json", {"v": float("inf"), "w": np.float32(2.0)})
     assert json.loads((tmp_path / "b.json").read_text()) == {"v": "inf", "w": 2.0}

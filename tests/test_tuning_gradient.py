@@ -11,7 +11,7 @@ def _spec(params=None):
     return spec_from_dict({
         "params": dict(params or {}, epsilon=1e-5),
         "simulation": {"t_final": 0.4, "dt": 0.004, "control_period": 0.004,
-                       "dtype": "float64"},
+                       "precision": "float64"},
         "train": {"batch": 3, "seed": 5},
         "loss": {"weights": {"ise": 1.0, "input_excess": 1.0, "max_error": 0.1}}})
 

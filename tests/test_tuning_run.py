@@ -46,7 +46,7 @@ def _env(cache: Path) -> dict:
 
 def _cli(spec: Path, out: Path, env: dict, *extra: str) -> subprocess.Popen:
     return subprocess.Popen([sys.executable, "-m", "fasjax", "tune", str(spec), "--out",
-                             str(out), "--no-progress", *extra], cwd=ROOT, env=env,
+                             str(out), "--quiet", *extra], cwd=ROOT, env=env,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 

@@ -21,7 +21,9 @@ from typing import Any
 
 import numpy as np
 
-import fasjax as fj
+from fasjax import _spec
+from fasjax._io import atomic_write_npz
+from fasjax.errors import SpecError
 
 from . import checkpoint as ckpt
 
@@ -63,7 +65,7 @@ class CachedLoss:
         return v
 
     def flush(self) -> None:
-        fj.atomic_write_npz(self.path, {"spec_hash": np.asarray(self.hash),
+        atomic_write_npz(self.path, {"spec_hash": np.asarray(self.hash),
                                         "values": np.asarray(self.values, np.float64)})
 
 
@@ -93,7 +95,7 @@ def cma_es(f: Callable[[np.ndarray], float], theta0: np.ndarray, n_evals: int, s
     try:
         import cma
     except ModuleNotFoundError:
-        raise ValueError("[baseline] method 'cma' needs the optional package cma (pip install "
+        raise SpecError("[baseline] method 'cma' needs the optional package cma (pip install "
                          "cma); use methods = [\"random_search\"] without it") from None
     es = cma.CMAEvolutionStrategy(np.asarray(theta0, np.float64), sigma,
                                   {"seed": seed + 1, "verbose": -9, "maxfevals": n_evals})
@@ -125,7 +127,7 @@ def run_baseline(method: str, value: Callable[[np.ndarray], float],
     """Run ``method`` with a resumable cache ``baseline_<method>.npz``; returns (best theta,
     trace of losses, number of evaluations replayed from the cache)."""
     if method not in METHODS:
-        raise ValueError(f"unknown baseline method {method!r}; known: {', '.join(METHODS)}")
+        raise _spec.unknown("baseline method", method, METHODS)
     f = CachedLoss(value, check, out_dir / f"baseline_{method}.npz", spec_hash, every)
     best, trace = METHODS[method](f, theta0, n_evals, sigma, seed)
     f.flush()

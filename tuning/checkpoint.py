@@ -17,7 +17,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-import fasjax as fj
+from fasjax._io import atomic_write_npz
+from fasjax.errors import ResultsFolderError
 
 FORMAT = "fasjax-tune-checkpoint/1"
 
@@ -72,7 +73,7 @@ def save(path: str | pathlib.Path, state: TrainState, spec_hash: str) -> None:
     arrays["history_columns"] = np.asarray(cols, dtype=str)
     for c in cols:
         arrays[f"history/{c}"] = np.asarray(state.history[c], np.float64)
-    fj.atomic_write_npz(path, arrays)
+    atomic_write_npz(path, arrays)
 
 
 def read_hash(path: str | pathlib.Path) -> str:
@@ -86,10 +87,10 @@ def check_hash(path: str | pathlib.Path, spec_hash: str) -> None:
     try:
         found = read_hash(path)
     except (OSError, ValueError, KeyError) as exc:
-        raise ValueError(f"{str(path)!r} is not a readable tuning checkpoint ({exc}); remove "
-                         "it or pass --fresh") from None
+        raise ResultsFolderError(f"{str(path)!r} is not a readable tuning checkpoint "
+                                 f"({exc}); remove it or pass --fresh") from None
     if found != spec_hash:
-        raise ValueError(
+        raise ResultsFolderError(
             f"the checkpoint {str(path)!r} was written for another spec (hash {found}, this "
             f"spec has hash {spec_hash}); use another --out directory, or --fresh to discard "
             "it and start over")
@@ -101,17 +102,18 @@ def load(path: str | pathlib.Path, spec_hash: str, template: Any) -> TrainState:
     check_hash(path, spec_hash)
     with np.load(path, allow_pickle=False) as z:
         if str(z["format"]) != FORMAT:
-            raise ValueError(f"{str(path)!r} is not a {FORMAT} file")
+            raise ResultsFolderError(f"{str(path)!r} is not a {FORMAT} file")
         leaves, treedef = jax.tree_util.tree_flatten(template)
         n = int(z["n_opt"])
         if n != len(leaves):
-            raise ValueError(f"{str(path)!r}: the optimiser state has {n} arrays, this spec's "
-                             f"optimiser {len(leaves)}; pass --fresh to start over")
+            raise ResultsFolderError(f"{str(path)!r}: the optimiser state has {n} arrays, "
+                                     f"this spec's optimiser {len(leaves)}; pass --fresh to "
+                                     "start over")
         restored = []
         for i, ref in enumerate(leaves):
             a = z[f"opt_{i:03d}"]
             if a.shape != np.shape(ref) or a.dtype != np.asarray(ref).dtype:
-                raise ValueError(f"{str(path)!r}: optimiser array {i} has shape {a.shape} "
+                raise ResultsFolderError(f"{str(path)!r}: optimiser array {i} has shape {a.shape} "
                                  f"{a.dtype}, expected {np.shape(ref)} {np.asarray(ref).dtype}")
             restored.append(jnp.asarray(a))
         cols = [str(c) for c in z["history_columns"]]

@@ -62,7 +62,7 @@ def evaluate_test(problem: Problem, values: dict[str, Any], seed: int,
     cfg = problem.cfg.replace(**values)
     x0s, dist, plants = sample_batch(spec, seed, batch)
     out = fj.simulate_batch(cfg, x0s, dist, plants=plants, t_final=s.t_final, dt=s.dt,
-                            diagnostics="lyapunov", block=s.block, dtype=s.dtype)
+                            diagnostics="lyapunov", block=s.block, dtype=s.precision)
     m = out.metrics
     ok = ~out.failed
     with jax.enable_x64(True):
@@ -89,7 +89,7 @@ def evaluate_section5(problem: Problem, values: dict[str, Any], *, sampled: bool
     if not sampled:
         cfg, dt = cfg.replace(control_period=None), 1e-3
     res = fj.simulate(cfg, np.zeros(6), t_final=t_final, dt=dt, save_every=1,
-                      diagnostics="lyapunov", dtype=problem.spec.simulation.dtype)
+                      diagnostics="lyapunov", dtype=problem.spec.simulation.precision)
     m = res.metrics
     row = {k: float(m[k]) for k, _, _ in SECTION5_COLUMNS if k in m}
     row["failed"] = bool(m["failed"])

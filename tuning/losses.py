@@ -11,12 +11,14 @@ the whole loss can be differentiated through the rollout::
 
 from __future__ import annotations
 
-import difflib
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any, NamedTuple
 
 import jax.numpy as jnp
 from jax import Array
+
+from fasjax import _spec
+from fasjax.errors import SpecError, SpecTypeError
 
 
 class Context(NamedTuple):
@@ -101,23 +103,16 @@ TERMS: dict[str, Callable[[float], Term]] = {
 REDUCTIONS: tuple[str, ...] = ("mean", "smooth_max")
 
 
-def _suggest(name: str, known: Sequence[str]) -> str:
-    lower = {k.lower(): k for k in known}
-    near = difflib.get_close_matches(name.lower(), list(lower), n=1)
-    return f"; did you mean {lower[near[0]]!r}?" if near else "."
-
-
 def get_term(name: str, weight: float) -> Term:
     """The term ``name`` with ``weight`` (ValueError naming the nearest known term)."""
     if name not in TERMS:
-        raise ValueError(f"unknown loss term {name!r}{_suggest(name, TERMS)} Known terms: "
-                         f"{', '.join(TERMS)}")
+        raise _spec.unknown("loss term", name, TERMS)
     try:
         w = float(weight)
     except (TypeError, ValueError):
-        raise TypeError(f"loss weight of {name!r} must be a number, got {weight!r}") from None
+        raise SpecTypeError(f"loss weight of {name!r} must be a number, got {weight!r}") from None
     if not (w >= 0 and w < float("inf")):
-        raise ValueError(f"loss weight of {name!r} must be finite and >= 0, got {weight!r}")
+        raise SpecError(f"loss weight of {name!r} must be finite and >= 0, got {weight!r}")
     return TERMS[name](w)
 
 
@@ -164,14 +159,13 @@ def combine(terms: Sequence[Term], reduce: str = "mean", temperature: float = 0.
     """Combine terms into a :class:`Loss` (``reduce`` in :data:`REDUCTIONS`)."""
     terms = tuple(terms)
     if not terms:
-        raise ValueError("the loss needs at least one term; known terms: " + ", ".join(TERMS))
+        raise SpecError("the loss needs at least one term; known terms: " + ", ".join(TERMS))
     if len({t.name for t in terms}) != len(terms):
-        raise ValueError(f"each loss term may appear once, got {[t.name for t in terms]}")
+        raise SpecError(f"each loss term may appear once, got {[t.name for t in terms]}")
     if reduce not in REDUCTIONS:
-        raise ValueError(f"unknown loss reduction {reduce!r}{_suggest(reduce, REDUCTIONS)} "
-                         f"Known: {', '.join(REDUCTIONS)}")
+        raise _spec.unknown("loss reduction", reduce, REDUCTIONS)
     if not (isinstance(temperature, int | float) and 0 < temperature < float("inf")):
-        raise ValueError(f"temperature must be a number > 0, got {temperature!r}")
+        raise SpecError(f"temperature must be a number > 0, got {temperature!r}")
     return Loss(terms, reduce, float(temperature))
 
 

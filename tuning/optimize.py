@@ -11,7 +11,6 @@ any instant resumes to the same result.
 
 from __future__ import annotations
 
-import difflib
 import math
 import pathlib
 import time
@@ -23,7 +22,9 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-import fasjax as fj
+from fasjax import _spec
+from fasjax._io import atomic_write_text
+from fasjax.errors import SpecError
 
 from . import checkpoint as ckpt
 from .problem import Problem
@@ -56,17 +57,14 @@ class NonFiniteError(RuntimeError):
     """The loss or its gradient became NaN/inf: the run stopped, its last checkpoint kept."""
 
 
-def _unknown(kind: str, name: str, known: Any) -> ValueError:
-    lower = {k.lower(): k for k in known}
-    near = difflib.get_close_matches(name.lower(), list(lower), n=1)
-    hint = f"; did you mean {lower[near[0]]!r}?" if near else "."
-    return ValueError(f"[optimizer] unknown {kind} {name!r}{hint} Known: {', '.join(known)}")
+def _unknown(kind: str, name: str, known: Any) -> SpecError:
+    return _spec.unknown(kind, name, known, where="[optimizer]")
 
 
 def make_schedule(o: Optimizer) -> optax.Schedule:
     """The learning-rate schedule of the spec (in theta units per step)."""
     if not (math.isfinite(o.learning_rate) and o.learning_rate > 0):
-        raise ValueError(f"[optimizer] learning_rate must be finite and > 0, got "
+        raise SpecError(f"[optimizer] learning_rate must be finite and > 0, got "
                          f"{o.learning_rate!r}")
     table = _schedules(o.learning_rate, o.iterations)
     if o.schedule not in table:
@@ -156,7 +154,7 @@ def train(problem: Problem, out_dir: str | pathlib.Path, *, progress: bool = Tru
 
 def _save(out: pathlib.Path, state: ckpt.TrainState, h: str) -> None:
     ckpt.save(out / "checkpoint.npz", state, h)
-    fj.atomic_write_text(out / "history.csv", history_csv(state.history))
+    atomic_write_text(out / "history.csv", history_csv(state.history))
 
 
 def _iterate(problem: Problem, state: ckpt.TrainState, opt: optax.GradientTransformation,

@@ -28,6 +28,7 @@ import numpy as np
 from jax import Array
 
 from fasjax._simulate import _finite_positive  # the same check and message as the core
+from fasjax.errors import SpecError
 
 FORMS: tuple[str, ...] = ("real", "complex")
 GAP_MAPS: tuple[str, ...] = ("softplus", "log")
@@ -77,13 +78,13 @@ class PoleMap:
     def __post_init__(self) -> None:
         for name in ("x_form", "z_form"):
             if getattr(self, name) not in FORMS:
-                raise ValueError(f"{name} must be one of {FORMS}, got {getattr(self, name)!r}")
+                raise SpecError(f"{name} must be one of {FORMS}, got {getattr(self, name)!r}")
         if self.gap_map not in GAP_MAPS:
-            raise ValueError(f"gap_map must be one of {GAP_MAPS}, got {self.gap_map!r}")
+            raise SpecError(f"gap_map must be one of {GAP_MAPS}, got {self.gap_map!r}")
         for name in ("margin", "min_gap", "epsilon", "mu"):
             v = getattr(self, name)
             if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
-                raise ValueError(f"{name} must be a finite number > 0, got {v!r}")
+                raise SpecError(f"{name} must be a finite number > 0, got {v!r}")
 
     # ---- layout --------------------------------------------------------------------------
     @property
@@ -166,11 +167,11 @@ class PoleMap:
                        mu: float) -> tuple[tuple[float, ...], list[float]]:
         p = np.asarray([complex(v) for v in poles])
         if p.shape != (n,):
-            raise ValueError(f"{name} must hold {n} starting eigenvalues, got {len(p)}")
+            raise SpecError(f"{name} must hold {n} starting eigenvalues, got {len(p)}")
         line = -0.5 * mu - self.margin
         if form == "real":
             if np.any(p.imag != 0):
-                raise ValueError(f"{name}: {name[0]}_form = 'real' needs real eigenvalues, got "
+                raise SpecError(f"{name}: {name[0]}_form = 'real' needs real eigenvalues, got "
                                  f"{tuple(p)}; set {name[0]}_form = 'complex' for pairs")
             re = np.sort(p.real)[::-1]
             im = np.zeros(0)
@@ -178,23 +179,23 @@ class PoleMap:
             upper = p[p.imag > 0]
             if len(upper) != n // 2 or not all(
                     np.any(np.isclose(p, np.conj(u), rtol=0, atol=1e-12)) for u in upper):
-                raise ValueError(f"{name}: {name[0]}_form = 'complex' needs {n // 2} conjugate "
+                raise SpecError(f"{name}: {name[0]}_form = 'complex' needs {n // 2} conjugate "
                                  f"pair(s) with nonzero imaginary parts, got {tuple(p)}")
             upper = upper[np.argsort(-upper.real)]
             re, im = upper.real, upper.imag
         if not re[0] < line:
-            raise ValueError(
+            raise SpecError(
                 f"{name} = {tuple(poles)} violates Condition 1 with the tuner's margin: every "
                 f"eigenvalue needs Re(lambda) < -mu/2 - margin = {line:g} (mu = {mu:g}, margin "
                 f"= {self.margin:g}), but the largest real part is {re[0]:g}")
         gaps = [line - re[0]] + [re[k - 1] - re[k] - self.min_gap for k in range(1, len(re))]
         if min(gaps[1:], default=1.0) <= 0:
-            raise ValueError(f"{name} = {tuple(poles)}: successive real parts must differ by "
+            raise SpecError(f"{name} = {tuple(poles)}: successive real parts must differ by "
                              f"more than min_gap = {self.min_gap:g} 1/s (distinct eigenvalues "
                              "keep Lemma 2's V invertible)")
         imag = [v - 0.5 * self.min_gap for v in im]
         if min(imag, default=1.0) <= 0:
-            raise ValueError(f"{name}: every |Im(lambda)| must exceed min_gap/2 = "
+            raise SpecError(f"{name}: every |Im(lambda)| must exceed min_gap/2 = "
                              f"{0.5 * self.min_gap:g}, got {tuple(im)}")
         scale = tuple(float(g) for g in gaps + imag)
         return scale, [_unit_gap(self.gap_map)] * len(scale)

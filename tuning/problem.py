@@ -26,6 +26,8 @@ from jax import Array
 
 import fasjax as fj
 from fasjax import families
+from fasjax._rollout import CPU_COMPILER_OPTIONS
+from fasjax.errors import ConfigError, SpecError
 
 from . import losses
 from .params import PoleMap
@@ -97,7 +99,7 @@ class Problem:
 
     @property
     def dtype(self) -> Any:
-        return np.dtype(self.spec.simulation.dtype)
+        return np.dtype(self.spec.simulation.precision)
 
     def options(self) -> fj.Options:
         s = self.spec.simulation
@@ -139,7 +141,7 @@ class Problem:
         with jax.enable_x64(True):
             if self._value is None:
                 self._value = jax.jit(lambda th, sc: self._loss_of_theta(th, sc),
-                                      compiler_options=fj.CPU_COMPILER_OPTIONS)
+                                      compiler_options=CPU_COMPILER_OPTIONS)
             v, parts = self._value(jnp.asarray(theta, jnp.float64), self.scen)
         return float(v), {k: float(a) for k, a in parts.items()}
 
@@ -153,7 +155,7 @@ class Problem:
                 # the rollout's CPU options (512-bit vectors, fast math with NaNs honoured)
                 # apply to the whole differentiated program
                 self._grad[mode] = jax.jit(self._grad_fn(mode),
-                                           compiler_options=fj.CPU_COMPILER_OPTIONS)
+                                           compiler_options=CPU_COMPILER_OPTIONS)
             v, g, parts = self._grad[mode](jnp.asarray(theta, jnp.float64), self.scen)
         return float(v), np.asarray(g, dtype=np.float64), {k: float(a) for k, a in
                                                            parts.items()}
@@ -189,7 +191,7 @@ class Problem:
                 dK = jax.jacfwd(self.feedback_gains)(theta)
                 return v, dl_dK @ dK, parts
             return fwd_k
-        raise ValueError(f"gradient mode must be one of forward, forward_K, reverse; got "
+        raise SpecError(f"gradient mode must be one of forward, forward_K, reverse; got "
                          f"{mode!r}")
 
     def check(self, theta: Any) -> fj.Config:
@@ -197,7 +199,7 @@ class Problem:
         det V != 0, eps > 0): the Config, or ValueError."""
         values = self.pmap.values(theta)
         if not all(math.isfinite(abs(v)) for v in values["x_poles"] + values["z_poles"]):
-            raise ValueError(f"non-finite eigenvalues {values}")
+            raise ConfigError(f"non-finite eigenvalues {values}")
         return self.cfg.replace(**values)
 
 
@@ -213,7 +215,7 @@ def build_problem(spec: Spec, *, seed: int | None = None, batch: int | None = No
     with jax.enable_x64(True):
         x0s, dist, plants = sample_batch(spec, seed, batch)
         scen = fj.make_scenarios(cfg, x0s, dist, plants=plants,
-                                 dtype=np.dtype(spec.simulation.dtype))
+                                 dtype=np.dtype(spec.simulation.precision))
     prob = Problem(spec=spec, cfg=cfg, pmap=pmap, theta0=theta0, loss=loss, scen=scen,
                    batch=batch, mode=spec.gradient.mode if mode is None else mode)
     prob.options()  # validates t_final, dt and control_period as multiples

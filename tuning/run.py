@@ -16,13 +16,16 @@ from collections.abc import Callable
 from typing import Any
 
 import fasjax as fj
+from fasjax._folder import ResultsFolder
+from fasjax._io import atomic_write_json, atomic_write_text
+from fasjax.errors import ConfigError
 
 from . import baseline as dfo
 from . import compare, plots
 from .checkpoint import TrainState, check_hash
 from .optimize import make_optimizer, train
 from .problem import Problem, build_problem
-from .spec import Spec, spec_dict, spec_hash
+from .spec import Spec, result_dict, spec_hash
 
 
 @dataclasses.dataclass
@@ -39,6 +42,16 @@ class TuneResult:
     out_dir: pathlib.Path
 
 
+#: everything ``fasjax tune`` writes into its folder (what ``fresh`` removes)
+OUTPUTS: tuple[str, ...] = ("checkpoint.npz", "baseline_*.npz", "history.csv",
+                            "tuned_gains.json", "comparison.md", "comparison.json", "*.png")
+
+
+def results_folder(out: str | pathlib.Path, spec: Spec) -> ResultsFolder:
+    """The tuning run's results folder (see :class:`fasjax._folder.ResultsFolder`)."""
+    return ResultsFolder(pathlib.Path(out), "tune", result_dict(spec), OUTPUTS)
+
+
 def tune(spec: Spec, out_dir: str | pathlib.Path, *, progress: bool = True,
          fresh: bool = False, baselines: bool = True, comparison: bool = True,
          log: Callable[[str], None] = print, problem: Problem | None = None) -> TuneResult:
@@ -50,18 +63,16 @@ def tune(spec: Spec, out_dir: str | pathlib.Path, *, progress: bool = True,
     if problem is None:
         problem = build_problem(spec)
     elif spec_hash(problem.spec) != spec_hash(spec):
-        raise ValueError("problem was built from another spec than the one passed to tune")
+        raise ConfigError("problem was built from another spec than the one passed to tune")
     make_optimizer(spec.optimizer)
     h = spec_hash(spec)
-    out.mkdir(parents=True, exist_ok=True)
-    caches = [out / "checkpoint.npz"] + [out / f"baseline_{m}.npz" for m in dfo.METHODS]
-    for path in caches:
-        if path.exists():
-            if fresh:
-                path.unlink()
-            else:
+    folder = results_folder(out, spec)
+    if not fresh:
+        folder.inspect()  # another command's or another spec's folder is refused first
+        for path in [out / "checkpoint.npz"] + [out / f"baseline_{m}.npz" for m in dfo.METHODS]:
+            if path.exists():
                 check_hash(path, h)
-    fj.atomic_write_json(out / "spec.json", {"spec_hash": h, "spec": spec_dict(spec)})
+    folder.claim(fresh)
     seconds: dict[str, float] = {}
     t0 = time.perf_counter()
     state = train(problem, out, progress=progress, log=log)
@@ -154,8 +165,8 @@ def _write_comparison(out: pathlib.Path, spec: Spec, test: dict, sec5: dict, tex
                          f"{info['evaluations']} loss evaluations "
                          f"({seconds.get(m, math.nan):.0f} s)")
         lines.append("")
-    fj.atomic_write_text(out / "comparison.md", "\n".join(lines))
-    fj.atomic_write_json(out / "comparison.json", {
+    atomic_write_text(out / "comparison.md", "\n".join(lines))
+    atomic_write_json(out / "comparison.json", {
         "verdict": text, "test": test, "section5": sec5,
         "baselines": {m: {k: v for k, v in info.items()} for m, info in found.items()},
         "train": {"best_loss": state.best_loss, "best_iteration": state.best_iteration,

@@ -8,15 +8,13 @@ See ``examples/tune_default.toml`` for every setting with its default and unit.
 from __future__ import annotations
 
 import dataclasses
-import difflib
-import hashlib
-import json
 import math
 import pathlib
 from collections.abc import Mapping
 from typing import Any
 
-from fasjax import PRINTED_X_POLES, PRINTED_Z_POLES
+from fasjax import PRINTED_X_POLES, PRINTED_Z_POLES, _spec
+from fasjax.errors import SpecError, SpecTypeError
 
 
 @dataclasses.dataclass(frozen=True)
@@ -49,12 +47,13 @@ class Params:
 @dataclasses.dataclass(frozen=True)
 class Simulation:
     """Rollouts: horizon t_final (s), RK4 step dt (s), sample-and-hold control_period (s, a
-    multiple of dt), precision, input saturation, trajectories per block."""
+    multiple of dt), precision ("float32" or "float64"), input saturation, trajectories per
+    block."""
 
     t_final: float = 10.0
     dt: float = 0.004
     control_period: float = 0.004
-    dtype: str = "float32"
+    precision: str = "float32"
     saturate: bool = False
     block: int = 1024
 
@@ -179,40 +178,33 @@ class Spec:
 
 
 GRADIENT_MODES: tuple[str, ...] = ("forward", "forward_K", "reverse")
-DTYPES: tuple[str, ...] = ("float32", "float64")
-
-
-def _suggest(name: str, known: list[str]) -> str:
-    lower = {k.lower(): k for k in known}
-    near = difflib.get_close_matches(name.lower(), list(lower), n=1)
-    return f"; did you mean {lower[near[0]]!r}?" if near else "."
 
 
 def _coerce(section: str, name: str, default: Any, value: Any) -> Any:
     where = f"[{section}] {name}"
     if isinstance(default, bool):
-        if not isinstance(value, bool):
-            raise TypeError(f"{where} must be true or false, got {value!r}")
-        return value
+        return _spec.boolean(where, value)
     if isinstance(default, int):
         if isinstance(value, bool) or not isinstance(value, int):
-            raise TypeError(f"{where} must be an integer, got {value!r}")
+            raise SpecTypeError(f"{where} must be an integer, got {value!r}")
         return value
     if isinstance(default, float):
         if isinstance(value, bool) or not isinstance(value, int | float):
-            raise TypeError(f"{where} must be a number, got {value!r}")
-        return float(value)
+            raise SpecTypeError(f"{where} must be a number, got {value!r}")
+        try:
+            return float(value)
+        except OverflowError:
+            raise SpecError(f"{where} must be finite, got an integer of {len(str(value))} "
+                            "digits") from None
     if isinstance(default, str):
-        if not isinstance(value, str):
-            raise TypeError(f"{where} must be a string, got {value!r}")
-        return value
+        return _spec.string(where, value)
     if isinstance(default, tuple):
         if not isinstance(value, list | tuple):
-            raise TypeError(f"{where} must be a list, got {value!r}")
+            raise SpecTypeError(f"{where} must be a list, got {value!r}")
         return tuple(_pole(where, v) if name.endswith("poles") else v for v in value)
     if isinstance(default, dict):
         if not isinstance(value, Mapping):
-            raise TypeError(f"{where} must be a table {{name = value}}, got {value!r}")
+            raise SpecTypeError(f"{where} must be a table {{name = value}}, got {value!r}")
         return dict(value)
     return value
 
@@ -220,69 +212,58 @@ def _coerce(section: str, name: str, default: Any, value: Any) -> Any:
 def _pole(where: str, v: Any) -> Any:
     """A pole written as a number, "re+imj" or [re, im]."""
     if isinstance(v, bool):
-        raise TypeError(f"{where}: a pole must be a number, got {v!r}")
+        raise SpecTypeError(f"{where}: a pole must be a number, got {v!r}")
     if isinstance(v, int | float):
         return float(v)
     if isinstance(v, str):
         try:
             c = complex(v.replace(" ", ""))
         except ValueError:
-            raise ValueError(f"{where}: cannot read the pole {v!r} (write -1.5, '-1+2j' or "
-                             "[-1, 2])") from None
+            raise SpecError(f"{where}: cannot read the pole {v!r} (write -1.5, '-1+2j' or "
+                            "[-1, 2])") from None
         return c if c.imag else c.real
     if isinstance(v, list | tuple) and len(v) == 2 and all(
             isinstance(a, int | float) and not isinstance(a, bool) for a in v):
         return complex(float(v[0]), float(v[1])) if v[1] else float(v[0])
-    raise TypeError(f"{where}: a pole is a number, 're+imj' or [re, im], got {v!r}")
+    raise SpecTypeError(f"{where}: a pole is a number, 're+imj' or [re, im], got {v!r}")
 
 
 def spec_from_dict(doc: Mapping[str, Any]) -> Spec:
     """Build and validate a :class:`Spec` from nested dictionaries (a parsed TOML file)."""
     sections = {f.name: f for f in dataclasses.fields(Spec)}
     built: dict[str, Any] = {}
+    doc = _spec.table("tune spec", doc)
     for sec, values in doc.items():
         if sec not in sections:
-            raise ValueError(f"unknown spec section [{sec}]{_suggest(sec, list(sections))} "
-                             f"Sections: {', '.join(sections)}")
+            raise _spec.unknown("spec section", sec, sections, shown=f"[{sec}]")
         if not isinstance(values, Mapping):
-            raise TypeError(f"[{sec}] must be a table of settings, got {values!r}")
+            raise SpecTypeError(f"[{sec}] must be a table of settings, got {values!r}")
         cls = sections[sec].default.__class__
         defaults = cls()
-        fields = {f.name for f in dataclasses.fields(cls)}
-        kwargs = {}
-        for key, value in values.items():
-            if key not in fields:
-                raise ValueError(f"unknown setting {key!r} in [{sec}]"
-                                 f"{_suggest(key, sorted(fields))} Settings of [{sec}]: "
-                                 f"{', '.join(sorted(fields))}")
-            kwargs[key] = _coerce(sec, key, getattr(defaults, key), value)
+        fields = sorted(f.name for f in dataclasses.fields(cls))
+        _spec.check_keys(f"[{sec}]", values, fields, noun="setting", inside=True)
+        kwargs = {key: _coerce(sec, key, getattr(defaults, key), value)
+                  for key, value in values.items()}
         built[sec] = dataclasses.replace(defaults, **kwargs)
     spec = Spec(**built)
     validate(spec)
     return spec
 
 
-def load_spec(path: str | pathlib.Path | None) -> Spec:
-    """Read a spec from a TOML file (None: every default)."""
-    if path is None:
-        return spec_from_dict({})
-    p = pathlib.Path(path)
-    try:
-        import tomllib
-    except ModuleNotFoundError:  # Python 3.10
-        import tomli as tomllib  # type: ignore[no-redef]
-    try:
-        doc = tomllib.loads(p.read_text())
-    except FileNotFoundError:
-        raise FileNotFoundError(f"spec file {str(p)!r} does not exist") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ValueError(f"spec file {str(p)!r} is not valid TOML: {exc}") from None
+def load_spec(path: str | pathlib.Path | None, *,
+              overrides: Mapping[str, Any] | None = None) -> Spec:
+    """Read a spec from a TOML file (None: every default); ``overrides`` maps
+    ``"section.setting"`` to a value that replaces the file's (None values are ignored)."""
+    doc: dict[str, Any] = {} if path is None else _spec.read_toml(path, "tune spec")[0]
+    for key, value in (overrides or {}).items():
+        if value is not None:
+            sec, _, name = key.partition(".")
+            doc[sec] = {**_spec.table(f"[{sec}]", doc.get(sec, {})), name: value}
     return spec_from_dict(doc)
 
 
 def _check(ok: bool, message: str) -> None:
-    if not ok:
-        raise ValueError(message)
+    _spec.require(ok, message)
 
 
 def _finite_pos(x: float) -> bool:
@@ -307,11 +288,9 @@ def validate(spec: Spec) -> None:
            f"[params] epsilon must be finite and > 0 (the compensator's eps), got {p.epsilon!r}")
     _check(_finite_pos(spec.design.mu), f"[design] mu must be finite and > 0, got "
                                         f"{spec.design.mu!r}")
-    g = spec.gradient.mode
-    _check(g in GRADIENT_MODES, f"[gradient] mode must be one of {GRADIENT_MODES}, got {g!r}"
-                                f"{_suggest(g, list(GRADIENT_MODES))}")
+    _spec.choice("[gradient] mode", spec.gradient.mode, GRADIENT_MODES)
     s = spec.simulation
-    _check(s.dtype in DTYPES, f"[simulation] dtype must be one of {DTYPES}, got {s.dtype!r}")
+    _spec.precision("[simulation] precision", s.precision)
     for name in ("t_final", "dt", "control_period"):
         _check(_finite_pos(getattr(s, name)),
                f"[simulation] {name} must be finite and > 0 s, got {getattr(s, name)!r}")
@@ -327,8 +306,8 @@ def validate(spec: Spec) -> None:
            f"[checkpoint] every must be >= 1, got {spec.checkpoint.every}")
     b = spec.baseline
     for m in b.methods:
-        _check(m in ("random_search", "cma"), f"[baseline] unknown method {m!r}"
-               f"{_suggest(str(m), ['random_search', 'cma'])} Known: random_search, cma")
+        if m not in ("random_search", "cma"):
+            raise _spec.unknown("method", str(m), ("random_search", "cma"), where="[baseline]")
     _check(_finite_pos(b.budget_factor), f"[baseline] budget_factor must be > 0, got "
                                          f"{b.budget_factor!r}")
     _check(_finite_pos(b.sigma), f"[baseline] sigma must be > 0, got {b.sigma!r}")
@@ -347,8 +326,14 @@ def spec_dict(spec: Spec) -> dict[str, Any]:
     return clean(dataclasses.asdict(spec))
 
 
-def spec_hash(spec: Spec) -> str:
-    """SHA-256 of everything in the spec that affects the result ([checkpoint] excluded)."""
+def result_dict(spec: Spec) -> dict[str, Any]:
+    """What identifies a run's results: the spec without ``[checkpoint]`` (how often a
+    checkpoint is written changes nothing)."""
     d = spec_dict(spec)
     d.pop("checkpoint")
-    return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()[:16]
+    return d
+
+
+def spec_hash(spec: Spec) -> str:
+    """The canonical hash (:func:`fasjax._spec.settings_hash`) of :func:`result_dict`."""
+    return _spec.settings_hash(result_dict(spec))

@@ -22,7 +22,9 @@ import os
 import sys
 from typing import Any
 
-from fasjax.cli import UsageError
+from fasjax._spec import enable_precision
+from fasjax.cli import add_common_options
+from fasjax.errors import SpecError as UsageError
 
 ACTIONS = ("merge", "report", "resume")
 
@@ -32,8 +34,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="the sweep spec to run, or an action on a results folder")
     parser.add_argument("folders", nargs="*", metavar="DIR",
                         help="results folder(s) of merge / report / resume")
-    parser.add_argument("--out", metavar="DIR", help="results folder (created, or resumed)")
-    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_common_options(parser, out_help="results folder (created, or resumed; needed to run "
+                                        "a spec)", out_required=False)
     parser.add_argument("--no-summary", action="store_true",
                         help="do not write summary.json, report.md and figures at the end")
     parser.add_argument("--no-figures", action="store_true",
@@ -93,6 +95,9 @@ def run(args: Any) -> int:
             if _distributed_requested(args):
                 _start_distributed(args)
             spec = sweep.stored_spec(args.folders[0])
+            if args.precision not in (None, spec.precision):
+                raise UsageError(f"the sweep in {args.folders[0]!r} runs in {spec.precision}; "
+                                 f"--precision {args.precision} would make it another sweep")
             return _run(spec, args.folders[0], args)
         if args.spec == "report" and len(args.folders) != 1:
             raise UsageError("`fasjax sweep report DIR` takes one folder")
@@ -101,7 +106,7 @@ def run(args: Any) -> int:
         copied = sweep.merge_folders(out, others) if others else 0
         if others:
             print(f"merged {copied} chunk file(s) into {out}", file=sys.stderr)
-        _enable_precision(spec)
+        enable_precision(spec.precision)
         sweep.write_summary(out, spec, figures=not args.no_figures)
         print(f"wrote {out}/summary.json, {out}/report.md and {out}/figures/")
         return 0
@@ -112,22 +117,17 @@ def run(args: Any) -> int:
         raise UsageError("--out DIR is required: the folder for the results")
     if _distributed_requested(args):
         _start_distributed(args)  # before the spec is read: that already touches JAX
-    spec = sweep.load_spec(args.spec)
+    spec = sweep.load_spec(args.spec, overrides={"precision": args.precision})
     return _run(spec, args.out, args)
-
-
-def _enable_precision(spec: Any) -> None:
-    if spec.precision == "float64":
-        import jax
-
-        jax.config.update("jax_enable_x64", True)
 
 
 def _run(spec: Any, out: str, args: Any) -> int:
     from fasjax.sweep import store
 
+    if args.fresh and args.worker is None:
+        store.prepare(out, spec, fresh=True)  # discard the earlier results, once, here
     store.check_folder(out, spec)  # refuse another spec's folder before anything starts
-    _enable_precision(spec)
+    enable_precision(spec.precision)
     import jax
 
     from fasjax.sweep import run_sweep
@@ -182,14 +182,13 @@ def _workers(args: Any, spec: Any, out: str) -> int:
 
 
 def _run_in_workers(spec: Any, out: str, n_workers: int, args: Any) -> int:
-    import jax
 
     from fasjax.sweep import workers, write_summary
     from fasjax.sweep.store import finished_chunks
 
     try:
         run = workers.run_in_workers(spec, out, n_workers, progress=not args.quiet,
-                                     x64=bool(jax.config.jax_enable_x64))
+                                     x64=spec.precision == "float64")
     except workers.WorkerError as exc:
         print(f"fasjax sweep: error: {exc}", file=sys.stderr)
         return 1

@@ -1,8 +1,9 @@
-"""``fasjax tune SPEC.toml --out DIR``: tune the F eigenvalues and eps by gradient descent.
+"""``fasjax tune [SPEC.toml] --out DIR``: tune the controller's design by gradient descent.
 
 Checkpoints every K iterations and resumes after being killed (same spec, same result);
 writes tuned_gains.json (for ``fasjax reproduce --gains``, ``fasjax sweep`` and
-``fj.load_gains``), history.csv, comparison.md and the plots. See ``docs/readme_tuning.md``.
+``fj.load_gains``), history.csv, comparison.md and the plots. The logic lives in
+:func:`tuning.tune`.
 """
 
 from __future__ import annotations
@@ -10,16 +11,16 @@ from __future__ import annotations
 import argparse
 import sys
 
+from ..cli import add_common_options
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("spec", nargs="?", default=None,
+    parser.add_argument("spec", nargs="?", default=None, metavar="SPEC.toml",
                         help="tuning spec (TOML); default: the built-in defaults "
                              "(examples/tune_default.toml lists them)")
-    parser.add_argument("--out", required=True, help="output directory (resumed if it holds "
-                                                     "a checkpoint of the same spec)")
-    parser.add_argument("--fresh", action="store_true",
-                        help="discard a checkpoint in --out and start over")
-    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_common_options(parser, out_help="output folder (a folder of the same spec resumes "
+                                        "from its checkpoint)",
+                       precision_default="the spec's [simulation] precision, float32")
     parser.add_argument("--no-baseline", action="store_true",
                         help="skip the derivative-free baselines")
     parser.add_argument("--no-compare", action="store_true",
@@ -27,14 +28,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from tuning import NonFiniteError, load_spec, tune
+    import tuning
+    from fasjax._spec import enable_precision
 
-    spec = load_spec(args.spec)
+    spec = tuning.load_spec(args.spec, overrides={"simulation.precision": args.precision})
+    enable_precision(spec.simulation.precision)
     try:
-        tune(spec, args.out, progress=not args.no_progress, fresh=args.fresh,
-             baselines=not args.no_baseline, comparison=not args.no_compare,
-             log=lambda s: print(s, flush=True))
-    except NonFiniteError as exc:
+        tuning.tune(spec, args.out, progress=not args.quiet, fresh=args.fresh,
+                    baselines=not args.no_baseline, comparison=not args.no_compare,
+                    log=lambda s: print(s, flush=True))
+    except tuning.NonFiniteError as exc:
         print(f"fasjax tune: {exc}", file=sys.stderr)
         return 1
     return 0

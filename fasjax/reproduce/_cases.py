@@ -64,7 +64,7 @@ def baseline_names() -> tuple[str, ...]:
 def simulate_case(settings: ReproduceSettings, cfg: Config, controller: Any = None) -> \
         SimulationResult:
     """One trajectory of the main runs (RK4, full diagnostics) at the settings' precision."""
-    with jax.enable_x64(settings.dtype == "float64"):
+    with jax.enable_x64(settings.precision == "float64"):
         return simulate(cfg, chosen_x0(settings), t_final=settings.t_final, dt=settings.dt,
                         save_every=settings.save_every, controller=controller,
                         diagnostics="full", dtype=dtype_of(settings))

@@ -3,15 +3,25 @@ summary.json -> report.md, every file written atomically into one output folder.
 
 from __future__ import annotations
 
+import json
 import os
 import pathlib
+import shlex
 import sys
 import tempfile
 import time
 from collections.abc import Callable, Iterable
 from typing import Any
 
-from .._io import atomic_write_json, atomic_write_npz, atomic_write_text
+from .._folder import ResultsFolder
+from .._io import (
+    atomic_write_json,
+    atomic_write_npz,
+    atomic_write_text,
+    gains_to_document,
+    load_gains,
+)
+from ..errors import ResultsFolderError
 from ._cases import run_cases
 from ._figures import figure_arrays, make_figures, save_figures
 from ._report import build_summary, render_report
@@ -19,23 +29,44 @@ from ._schema import schema_text
 from ._sensitivity import run_sensitivity
 from ._settings import ReproduceSettings
 
+#: everything ``fasjax reproduce`` writes into its folder (what ``fresh`` removes)
+OUTPUTS: tuple[str, ...] = ("fig*.png", "fig*.pdf", "figure_data.npz", "sensitivity.json",
+                            "summary.json", "summary.schema.json", "report.md")
+#: what ``fasjax reproduce --audit`` writes
+AUDIT_OUTPUTS: tuple[str, ...] = ("paper_audit.md", "paper_audit.json")
+
+
+def folder_spec(settings: ReproduceSettings) -> dict[str, Any]:
+    """What identifies a reproduction's results: its settings and the tuned gains' values
+    (not only the gains file's name)."""
+    spec = settings.as_dict()
+    if settings.gains_file is not None:
+        spec["gains_file"] = str(settings.gains_file)
+        spec["gains"] = [spec["gains"], gains_to_document(load_gains(settings.gains_file))]
+    return json.loads(json.dumps(spec, default=str))
+
+
+def results_folder(out: str | os.PathLike, settings: ReproduceSettings) -> ResultsFolder:
+    """The reproduction's results folder ``out`` (see :class:`fasjax._folder.ResultsFolder`)."""
+    return ResultsFolder(pathlib.Path(out), "reproduce", folder_spec(settings), OUTPUTS)
+
 
 def check_writable(out: str | os.PathLike) -> pathlib.Path:
     """Create ``out`` if needed and prove that a file can be written there.
 
-    Raises PermissionError / NotADirectoryError-as-ValueError with a one-line reason.
+    Raises :class:`~fasjax.errors.ResultsFolderError` with a one-line reason.
     """
     path = pathlib.Path(out)
     if path.exists() and not path.is_dir():
-        raise ValueError(f"--out {str(path)!r} exists and is not a folder")
+        raise ResultsFolderError(f"--out {str(path)!r} exists and is not a folder")
     try:
         path.mkdir(parents=True, exist_ok=True)
-        fd, probe = tempfile.mkstemp(prefix=".write-test.", dir=path)
+        fd, probe = tempfile.mkstemp(prefix=".write-test.", suffix=".tmp", dir=path)
         os.close(fd)
         os.unlink(probe)
     except OSError as exc:
-        raise PermissionError(f"cannot write to the output folder {str(path)!r}: "
-                              f"{exc.strerror or exc}") from None
+        raise ResultsFolderError(f"cannot write to the output folder {str(path)!r}: "
+                                 f"{exc.strerror or exc}") from None
     return path
 
 
@@ -88,8 +119,11 @@ def reproduce(settings: ReproduceSettings, out: str | os.PathLike, *,
 
     Files: fig2_states, fig3_errors, fig4_trajectory, fig5_thrusts, fig_lyapunov (.png and
     .pdf), figure_data.npz, summary.json, summary.schema.json, report.md and (if run)
-    sensitivity.json, which also lets an interrupted run resume (``fresh`` ignores it).
+    sensitivity.json, which also lets an interrupted run resume. The folder must be new, empty
+    or hold a reproduction with these very settings (``fresh`` discards an earlier
+    reproduction's files first; see :class:`fasjax._folder.ResultsFolder`).
     """
+    results_folder(out, settings).claim(fresh)
     path = check_writable(out)
     stages = Stages(4 if settings.sensitivity else 3, quiet)
     stages("simulating Section 5 with and without the compensator")
@@ -103,8 +137,6 @@ def reproduce(settings: ReproduceSettings, out: str | os.PathLike, *,
     if settings.sensitivity:
         stages("sensitivity table")
         cache = path / "sensitivity.json"
-        if fresh and cache.exists():
-            cache.unlink()
         sens = run_sensitivity(settings, cache, _tqdm(quiet))
         files.append("sensitivity.json")
     stages("writing summary.json and report.md")
@@ -116,3 +148,31 @@ def reproduce(settings: ReproduceSettings, out: str | os.PathLike, *,
     atomic_write_text(path / "report.md", render_report(summary))
     stages.say(f"done in {timing['total']:.1f} s; wrote {len(files)} files to {path}")
     return summary
+
+
+def audit(out: str | os.PathLike, *, t_final: float = 10.0, dt: float = 1e-3,
+          quiet: bool = False, fresh: bool = False) -> dict[str, Any]:
+    """Measure every item of the notes on the paper's mathematics and write
+    ``paper_audit.md`` and ``paper_audit.json`` into the folder ``out``; returns the audit."""
+    from ._audit import AuditSettings, run_audit
+    from ._audit_report import render_audit
+    from ._report import jsonable
+
+    s = AuditSettings(t_final=t_final, dt=dt)
+    ResultsFolder(pathlib.Path(out), "reproduce-audit", {"t_final": float(t_final),
+                                                         "dt": float(dt)},
+                  AUDIT_OUTPUTS).claim(fresh)
+    path = check_writable(out)
+    stages = Stages(1, quiet)
+    stages("paper audit")
+    result = jsonable(run_audit(s, stages.say))
+    command = "fasjax reproduce --audit --out " + shlex.quote(str(out)) + (
+        "" if t_final == 10.0 else f" --audit-t-final {t_final:g}") + (
+        "" if dt == 1e-3 else f" --dt {dt:g}")
+    result["command"] = command
+    result["timing_s"] = stages.done()
+    atomic_write_json(path / "paper_audit.json", result)
+    atomic_write_text(path / "paper_audit.md", render_audit(result, command))
+    stages.say(f"wrote paper_audit.md and paper_audit.json to {path} in "
+               f"{result['timing_s']['total']:.1f} s")
+    return result

@@ -72,7 +72,7 @@ def settings_record(settings: ReproduceSettings) -> dict[str, Any]:
         gains_variant=cfg.gains_variant, eq19=cfg.eq19, epsilon=cfg.epsilon,
         rho=list(cfg.rho), x_poles=list(cfg.settings()["x_poles"]),
         z_poles=list(cfg.settings()["z_poles"]), u_max=list(cfg.u_max),
-        saturate=cfg.saturate, dtype=settings.dtype, disturbance=repr(cfg.disturbance),
+        saturate=cfg.saturate, precision=settings.precision, disturbance=repr(cfg.disturbance),
         reference=repr(cfg.reference), mass=cfg.mass, inertia=cfg.inertia,
         gravity=cfg.gravity, gains_file=settings.gains_file, compare=settings.compare,
         sensitivity=settings.sensitivity, full=settings.full,
@@ -277,7 +277,7 @@ def render_report(summary: dict[str, Any]) -> str:
                 ["P *", f"{s['p_method']}, Q = {s['Q']}", s["justifications"]["p_method"]],
                 ["gains", s["gains_variant"], s["justifications"]["gains"]],
                 ["eq. (19)", s["eq19"], s["justifications"]["eq19"]],
-                ["precision *", s["dtype"], s["justifications"]["dtype"]],
+                ["precision *", s["precision"], s["justifications"]["precision"]],
                 ["input saturation", "on" if s["saturate"] else "off (bounds only measured)",
                  "Assumption 2 bounds |u1|, |u2| ≤ 50"],
                 ["initial-state choice", "", s["justifications"]["initial_state"]]]), ""]
@@ -316,7 +316,7 @@ def render_report(summary: dict[str, Any]) -> str:
     else:
         st = sens["settings"]
         out += [f"Each cell: reduction of max |e_x| / max |e_z| in percent (horizon "
-                f"{fmt(st['t_final'])} s, dt {fmt(st['dt'])} s, RK4, {st['dtype']}). μ runs "
+                f"{fmt(st['t_final'])} s, dt {fmt(st['dt'])} s, RK4, {st['precision']}). μ runs "
                 f"over the fractions {st['mu_fractions']} of the largest value Condition 1 "
                 "allows (2 min|Re λ|); the nominal runs do not depend on P or μ. "
                 "† = a run diverged or failed (|θ| ≥ 1.5 rad, singular law or blow-up), "

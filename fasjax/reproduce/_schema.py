@@ -72,7 +72,7 @@ SUMMARY_SCHEMA: dict[str, Any] = {
             "gains_variant": _STR, "eq19": {"enum": ["corrected", "printed"]},
             "epsilon": _NUM, "rho": _VEC, "x_poles": {"type": "array"},
             "z_poles": {"type": "array"}, "u_max": _VEC, "saturate": _BOOL,
-            "dtype": {"enum": ["float32", "float64"]}, "disturbance": _STR, "reference": _STR,
+            "precision": {"enum": ["float32", "float64"]}, "disturbance": _STR, "reference": _STR,
             "mass": _NUM, "inertia": _NUM, "gravity": _NUM,
             "gains_file": {"type": ["string", "null"]}, "compare": _BOOL,
             "sensitivity": _BOOL, "full": _BOOL, "justifications": {"type": "object"},

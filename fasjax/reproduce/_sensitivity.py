@@ -77,7 +77,7 @@ def start_states(settings: ReproduceSettings, cfg: Config) -> tuple[list[str], n
 
 
 def _fingerprint(settings: ReproduceSettings) -> str:
-    keys = dict(t_final=settings.sens_t_final, dt=settings.dt, dtype=settings.dtype,
+    keys = dict(t_final=settings.sens_t_final, dt=settings.dt, precision=settings.precision,
                 lyapunov_q=settings.lyapunov_q, saturate=settings.saturate,
                 gains_file=None if settings.gains_file is None
                 else pathlib.Path(settings.gains_file).read_text())
@@ -113,7 +113,7 @@ def _run_config(settings: ReproduceSettings, run: dict[str, Any]) -> Config:
 
 
 def _simulate(settings: ReproduceSettings, cfg: Config, x0s: np.ndarray) -> dict[str, list]:
-    with jax.enable_x64(settings.dtype == "float64"):
+    with jax.enable_x64(settings.precision == "float64"):
         out = simulate_batch(cfg, x0s, t_final=settings.sens_t_final, dt=settings.dt,
                              metrics_only=True, diagnostics="basic", dtype=dtype_of(settings))
     # non-finite values (t_fail of a run that never failed) as None, as in the JSON cache
@@ -199,7 +199,7 @@ def tabulate(settings: ReproduceSettings, runs: list[dict[str, Any]],
     closest = min(finite, key=lambda r: r["distance_pp"]) if finite else None
     matches = [r for r in rows if r["reproduces"]]
     return dict(
-        settings=dict(t_final=settings.sens_t_final, dt=settings.dt, dtype=settings.dtype,
+        settings=dict(t_final=settings.sens_t_final, dt=settings.dt, precision=settings.precision,
                       integrator="rk4", mu_fractions=list(
                           MU_FRACTIONS_FULL if settings.full else MU_FRACTIONS),
                       p_methods=list(P_METHODS), lyapunov_q=settings.lyapunov_q,

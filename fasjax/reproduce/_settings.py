@@ -10,16 +10,20 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 import pathlib
+from collections.abc import Mapping
 from typing import Any
 
-import jax
 import numpy as np
 
+from .. import _spec
 from .._config import GAIN_PRESETS, Config, paper_setup
 from .._io import load_gains
-from .._reference import reference_derivatives
+from .._reference import state_on_reference
 from .._simulate import steps_for
+from .._spec import PRECISIONS
+from ..errors import InputFileError, SpecError
 
 #: the paper's reported reductions of max|e_x| and max|e_z| (Section 5), in percent
 PAPER_REDUCTIONS: dict[str, float] = {"max_abs_ex": 40.9, "max_abs_ez": 53.0}
@@ -59,7 +63,7 @@ JUSTIFICATIONS: dict[str, str] = {
     "gains": "printed: the gains printed in Section 5 (eigenvalues {-1,-1.5,-2,-2.5}, "
              "{-1,-1.5}); those of F as stated (x10) are in the sensitivity table.",
     "eq19": "corrected (paper-notes item 2); the printed form is measured by --audit.",
-    "dtype": "float64: the metrics then do not depend on rounding (float32 agrees to about "
+    "precision": "float64: the metrics then do not depend on rounding (float32 agrees to about "
              "4 digits).",
 }
 
@@ -76,7 +80,7 @@ class ReproduceSettings:
         mu: certificate decay rate in 1/s. p_method: "lyapunov" or "eigvec".
         lyapunov_q: scale q of Q = q I. eq19: "corrected" or "printed".
         saturate: clip the inputs to |u| <= 50 before they reach the plant.
-        dtype: "float64" or "float32".
+        precision: "float64" or "float32".
         gains_file: a tuned-gains file (``fj.save_gains`` format), added as a case "tuned".
         compare: add the registered baseline controllers as further cases.
         sensitivity: run the sensitivity table. sensitivity_t_final: its horizon (None: t_final).
@@ -96,7 +100,7 @@ class ReproduceSettings:
     lyapunov_q: float = 1.0
     eq19: str = "corrected"
     saturate: bool = False
-    dtype: str = "float64"
+    precision: str = "float64"
     gains_file: str | None = None
     compare: bool = False
     sensitivity: bool = True
@@ -109,43 +113,43 @@ class ReproduceSettings:
         for name in ("t_final", "dt", "mu", "lyapunov_q", "tolerance_pp"):
             v = getattr(self, name)
             if not isinstance(v, int | float) or not math.isfinite(v) or v <= 0:
-                raise ValueError(f"{name} must be a finite number > 0, got {v!r}")
+                raise SpecError(f"{name} must be a finite number > 0, got {v!r}")
         if not self.dt < self.t_final:
-            raise ValueError(f"dt = {self.dt} s must be smaller than t_final = {self.t_final} s")
+            raise SpecError(f"dt = {self.dt} s must be smaller than t_final = {self.t_final} s")
         if not 1e-6 <= self.dt <= 0.05:
-            raise ValueError(f"dt must lie in [1e-6, 0.05] s, got {self.dt!r}")
+            raise SpecError(f"dt must lie in [1e-6, 0.05] s, got {self.dt!r}")
         if self.t_final > 600:
-            raise ValueError(f"t_final must be <= 600 s, got {self.t_final!r}")
+            raise SpecError(f"t_final must be <= 600 s, got {self.t_final!r}")
         if self.sensitivity_t_final is not None:
             v = self.sensitivity_t_final
             if not isinstance(v, int | float) or not math.isfinite(v) or not 0 < v <= 600:
-                raise ValueError(f"sensitivity_t_final must lie in (0, 600] s, got {v!r}")
+                raise SpecError(f"sensitivity_t_final must lie in (0, 600] s, got {v!r}")
         if not isinstance(self.save_every, int) or self.save_every < 1:
-            raise ValueError(f"save_every must be a positive integer, got {self.save_every!r}")
+            raise SpecError(f"save_every must be a positive integer, got {self.save_every!r}")
         if not isinstance(self.dpi, int) or not 150 <= self.dpi <= 1200:
-            raise ValueError(f"dpi must be an integer in [150, 1200], got {self.dpi!r}")
+            raise SpecError(f"dpi must be an integer in [150, 1200], got {self.dpi!r}")
         if self.initial_state not in INITIAL_STATES + ("custom",):
-            raise ValueError(f"initial_state must be one of {INITIAL_STATES + ('custom',)}, "
+            raise SpecError(f"initial_state must be one of {INITIAL_STATES + ('custom',)}, "
                              f"got {self.initial_state!r}")
         if self.x0 is not None:
             x0 = tuple(float(v) for v in self.x0)
             if len(x0) != 6 or not all(math.isfinite(v) for v in x0):
-                raise ValueError(f"x0 must be 6 finite numbers (x, z, theta, xdot, zdot, "
+                raise SpecError(f"x0 must be 6 finite numbers (x, z, theta, xdot, zdot, "
                                  f"thetadot), got {self.x0!r}")
             object.__setattr__(self, "x0", x0)
             object.__setattr__(self, "initial_state", "custom")
         elif self.initial_state == "custom":
-            raise ValueError("initial_state='custom' needs x0")
+            raise SpecError("initial_state='custom' needs x0")
         if self.gains not in GAIN_PRESETS:
-            raise ValueError(f"gains must be one of {tuple(GAIN_PRESETS)}, got {self.gains!r}")
-        if self.dtype not in ("float32", "float64"):
-            raise ValueError(f"dtype must be 'float32' or 'float64', got {self.dtype!r}")
+            raise SpecError(f"gains must be one of {tuple(GAIN_PRESETS)}, got {self.gains!r}")
+        if self.precision not in PRECISIONS:
+            raise SpecError(f"precision must be one of {PRECISIONS}, got {self.precision!r}")
         if self.gains_file is not None and not pathlib.Path(self.gains_file).is_file():
-            raise FileNotFoundError(f"gains file {self.gains_file!r} does not exist")
+            raise InputFileError(f"gains file {self.gains_file!r} does not exist")
         n = steps_for(self.t_final, self.dt)
         if n % self.save_every:
-            raise ValueError(f"save_every = {self.save_every} must divide the number of steps "
-                             f"{n} (t_final / dt)")
+            raise SpecError(f"save_every = {self.save_every} must divide the number of steps "
+                            f"{n} (t_final / dt)")
         steps_for(self.sens_t_final, self.dt, name="sensitivity_t_final")
         base_config(self)  # p_method, eq19, Condition 1 for mu: checked by Config
 
@@ -159,6 +163,54 @@ class ReproduceSettings:
 
     def as_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
+
+
+#: the settings a reproduce spec may hold: the fields of :class:`ReproduceSettings`
+SETTING_NAMES: tuple[str, ...] = tuple(f.name for f in dataclasses.fields(ReproduceSettings))
+_FLOATS = ("t_final", "dt", "mu", "lyapunov_q", "tolerance_pp", "sensitivity_t_final")
+_INTS = ("save_every", "dpi")
+_BOOLS = ("saturate", "compare", "sensitivity", "full")
+
+
+def settings_from_dict(doc: Mapping[str, Any], base_dir: str | os.PathLike = ".",
+                       where: str = "reproduce spec") -> ReproduceSettings:
+    """Validated settings from a mapping (a parsed TOML spec, command-line overrides):
+    unknown names refused with the nearest valid one, every value typed strictly; a relative
+    ``gains_file`` is found from ``base_dir``."""
+    doc = _spec.table(where, doc)
+    _spec.check_keys(where, doc, SETTING_NAMES)
+    kw: dict[str, Any] = {}
+    for key, value in doc.items():
+        if value is None and key in ("x0", "gains_file", "sensitivity_t_final"):
+            kw[key] = None
+        elif key in _FLOATS:
+            kw[key] = _spec.number(key, value)
+        elif key in _INTS:
+            kw[key] = _spec.integer(key, value, low=-2**62)
+        elif key in _BOOLS:
+            kw[key] = _spec.boolean(key, value)
+        elif key == "x0":
+            kw[key] = tuple(_spec.vector("x0", value, 6)) if isinstance(value, list | tuple) \
+                else _spec.vector("x0", [value], 6)
+        elif key == "gains_file":
+            path = pathlib.Path(_spec.string(key, value))
+            kw[key] = str(path if path.is_absolute() else pathlib.Path(base_dir) / path)
+        else:
+            kw[key] = _spec.string(key, value)
+    return ReproduceSettings(**kw)
+
+
+def load_settings(path: str | os.PathLike | None = None,
+                  overrides: Mapping[str, Any] | None = None) -> ReproduceSettings:
+    """The settings of a reproduce spec file (None: the defaults) with ``overrides`` (e.g.
+    from the command line; None values are ignored) applied."""
+    doc: dict[str, Any] = {}
+    base = pathlib.Path(".")
+    if path is not None:
+        doc, _ = _spec.read_toml(path, "reproduce spec")
+        base = pathlib.Path(path).parent
+    doc.update({k: v for k, v in (overrides or {}).items() if v is not None})
+    return settings_from_dict(doc, base)
 
 
 def base_config(settings: ReproduceSettings, gains: str | None = None) -> Config:
@@ -176,18 +228,9 @@ def tuned_config(settings: ReproduceSettings) -> Config | None:
 
 
 def reference_state(cfg: Config, t: float = 0.0) -> np.ndarray:
-    """The state that lies exactly on the reference at time ``t`` (s).
-
-    Differential flatness of eqs. (1)-(2) with d = 0: ``u1 sin(theta) = x*''``,
-    ``u1 cos(theta) = g + z*''``, so ``theta* = atan2(x*'', g + z*'')`` and
-    ``theta*' = (x*''' (g + z*'') - x*'' z*''') / ((g + z*'')^2 + x*''^2)``.
-    """
-    with jax.enable_x64(True):
-        r = np.asarray(reference_derivatives(cfg.reference, np.float64(t)), dtype=float)
-    ax, az = r[0, 2], cfg.gravity + r[1, 2]
-    theta = math.atan2(ax, az)
-    theta_dot = (r[0, 3] * az - ax * r[1, 3]) / (az * az + ax * ax)
-    return np.array([r[0, 0], r[1, 0], theta, r[0, 1], r[1, 1], theta_dot])
+    """The state that lies exactly on ``cfg``'s reference at time ``t`` (s)
+    (:func:`fasjax._reference.state_on_reference`)."""
+    return state_on_reference(cfg.reference, cfg.gravity, t)
 
 
 def initial_state(name: str, cfg: Config) -> np.ndarray:
@@ -201,7 +244,7 @@ def initial_state(name: str, cfg: Config) -> np.ndarray:
         return np.zeros(6)
     if name == "perturbed":
         return on_ref + np.asarray(PERTURBATION)
-    raise ValueError(f"initial state must be one of {INITIAL_STATES}, got {name!r}")
+    raise SpecError(f"initial state must be one of {INITIAL_STATES}, got {name!r}")
 
 
 def chosen_x0(settings: ReproduceSettings) -> np.ndarray:
@@ -212,4 +255,4 @@ def chosen_x0(settings: ReproduceSettings) -> np.ndarray:
 
 
 def dtype_of(settings: ReproduceSettings) -> Any:
-    return np.float64 if settings.dtype == "float64" else np.float32
+    return np.float64 if settings.precision == "float64" else np.float32

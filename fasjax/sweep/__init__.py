@@ -6,11 +6,12 @@ give the same bits on any number of devices and processes, and their summary.
     results = load_results("results/sweep")     # per-trajectory metrics, in sweep order
 """
 
-from .runner import SweepRun, controller_config, run_sweep
-from .scenarios import ChunkDraw, chunk_key, draw_chunk
+from .runner import SweepRun, run_sweep
+from .scenarios import ChunkDraw, chunk_key, controller_config, draw_chunk
 from .spec import FAMILIES, ChunkInfo, SpecError, SweepSpec, load_spec, parse_spec
+from .statistics import statistics
 from .store import load_results, merge_folders, stored_spec
-from .summary import statistics, summarize, write_summary
+from .summary import summarize, write_summary
 
 __all__ = ["FAMILIES", "ChunkDraw", "ChunkInfo", "SpecError", "SweepRun", "SweepSpec",
            "chunk_key", "controller_config", "draw_chunk", "load_results", "load_spec",

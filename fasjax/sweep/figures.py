@@ -17,10 +17,9 @@ import numpy as np
 from .._io import atomic_write_bytes
 from .._simulate import simulate_batch
 from ..controllers import get_controller
-from .runner import controller_config
-from .scenarios import draw_chunk
+from .scenarios import controller_config, draw_chunk
 from .spec import SweepSpec
-from .summary import ERROR_METRICS, controller_summary
+from .statistics import ERROR_METRICS, controller_summary
 
 _LABELS = {"max_abs_ex": "max |x - x*| (m)", "max_abs_ez": "max |z - z*| (m)",
            "rms_ex": "RMS of x - x* (m)", "rms_ez": "RMS of z - z* (m)"}

@@ -27,30 +27,17 @@ import jax
 import numpy as np
 
 from .._config import Config
-from .._io import _poles_from_json
 from .._rollout import Options
 from .._simulate import make_scenarios, make_shared, rollout, steps_for
+from .._spec import check_precision_enabled
 from ..controllers import get_controller
+from ..errors import ConfigError
 from . import store
-from .scenarios import ChunkDraw, draw_chunk
+from .scenarios import ChunkDraw, controller_config, draw_chunk
 from .spec import SweepSpec
 
 #: chunks in flight at once (one computing while the previous one is written)
 PIPELINE_DEPTH = 2
-
-
-def controller_config(spec: SweepSpec, cell: int, controller: dict[str, Any],
-                      period: float | None = None) -> Config:
-    """The configuration a controller runs with in a cell (tuned gains, sampled period)."""
-    cfg = spec.config(cell)
-    if controller["gains"] is not None:
-        g = controller["gains"]
-        cfg = cfg.replace(x_poles=_poles_from_json("x_poles", g["x_poles"]),
-                          z_poles=_poles_from_json("z_poles", g["z_poles"]),
-                          epsilon=g["epsilon"], mu=g["mu"])
-    if period is not None:
-        cfg = cfg.replace(control_period=float(period))
-    return cfg
 
 
 def rollout_options(spec: SweepSpec, cfg: Config) -> Options:
@@ -166,12 +153,6 @@ class SweepRun:
     summary: dict[str, Any] | None
 
 
-def _check_precision(spec: SweepSpec) -> None:
-    if spec.precision == "float64" and not jax.config.jax_enable_x64:
-        raise ValueError("precision = 'float64' needs jax_enable_x64: run `fasjax --x64 sweep "
-                         "...` or call jax.config.update('jax_enable_x64', True) first")
-
-
 def run_sweep(spec: SweepSpec, out: str | pathlib.Path, *, devices: Any = None,
               progress: bool = True, process_index: int | None = None,
               process_count: int | None = None, summarize: bool = True,
@@ -191,13 +172,13 @@ def run_sweep(spec: SweepSpec, out: str | pathlib.Path, *, devices: Any = None,
         summarize: write summary.json and report.md once complete, and (``figures``) the
             figures.
     """
-    _check_precision(spec)
+    check_precision_enabled(spec.precision)
     out = pathlib.Path(out)
     store.prepare(out, spec)
     n_proc = jax.process_count() if process_count is None else int(process_count)
     pid = jax.process_index() if process_index is None else int(process_index)
     if not 0 <= pid < n_proc:
-        raise ValueError(f"process_index must lie in 0..{n_proc - 1}, got {pid}")
+        raise ConfigError(f"process_index must lie in 0..{n_proc - 1}, got {pid}")
     devices = tuple(jax.local_devices() if devices is None else devices)
     own = [c for c in range(spec.n_chunks) if c % n_proc == pid]
     store.clean_temporaries(out, own)

@@ -15,8 +15,10 @@ import jax
 import numpy as np
 
 from .. import families as fam
+from .._config import Config
 from .._disturbance import SumOf, paper_disturbance
 from .._plant import PlantParams
+from ..controllers import entry_config
 from .spec import DISTURBANCE_FAMILIES, FAMILY_IDS, ChunkInfo, SweepSpec
 
 
@@ -130,3 +132,12 @@ def draw_chunk(spec: SweepSpec, index: int) -> ChunkDraw:
         params["control_period"] = period
     draw = ChunkDraw(info, x0s, disturbances, plants, sensors, period, params)
     return draw.take(slice(0, info.count))
+
+
+def controller_config(spec: SweepSpec, cell: int, controller: dict[str, Any],
+                      period: float | None = None) -> Config:
+    """The configuration a controller runs with in a cell (tuned gains, sampled period)."""
+    cfg = entry_config(spec.config(cell), controller)
+    if period is not None:
+        cfg = cfg.replace(control_period=float(period))
+    return cfg

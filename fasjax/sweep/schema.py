@@ -1,6 +1,6 @@
 """What a sweep spec may hold, and how each value is checked.
 
-Every mistake is a :class:`SpecError` (a ``ValueError``) naming the key
+Every mistake is a :class:`~fasjax.errors.SpecError` (a ``ValueError``) naming the key
 (``families.sinusoid.frequency``), the allowed range and unit, and for an unknown key the
 nearest valid one. The defaults of the families' parameters are those of the samplers in
 :mod:`fasjax.families` (read from their signatures, so they live in one place).
@@ -9,16 +9,15 @@ nearest valid one. The defaults of the families' parameters are those of the sam
 from __future__ import annotations
 
 import dataclasses
-import difflib
 import inspect
-import math
-from collections.abc import Mapping
 from typing import Any
 
 from .. import families as fam
+from .._spec import integer as _integer
+from .._spec import number, pair, vector
+from ..errors import SpecError
 
 SPEC_FORMAT = "fasjax-sweep/1"
-PRECISIONS = ("float32", "float64")
 DIAGNOSTICS = ("basic", "lyapunov", "full")
 
 #: top-level keys and their defaults (``...``: required)
@@ -29,23 +28,6 @@ TOP_DEFAULTS: dict[str, Any] = {
     "controllers": ["fas", "fas_nominal"], "theorem1_tol": 1e-3, "worst": 3,
     "setup": {}, "families": {}, "grid": {},
 }
-#: ``[setup]`` keys that are :class:`fasjax.Config` settings
-CONFIG_KEYS: tuple[str, ...] = (
-    "mass", "inertia", "gravity", "x_poles", "z_poles", "gain_method", "mu", "p_method",
-    "lyapunov_q", "epsilon", "rho", "eq19", "u_max", "saturate", "control_period",
-    "theta_limit", "r1_min", "divergence_limit")
-SETUP_KEYS: tuple[str, ...] = ("gains", "disturbance", "x0") + CONFIG_KEYS
-#: ``[setup]`` settings that a grid axis ``setup.NAME`` may vary
-SETUP_GRID_KEYS: tuple[str, ...] = ("mass", "inertia", "gravity", "mu", "epsilon", "lyapunov_q",
-                                    "control_period", "theta_limit", "r1_min")
-#: the paper's reference x* = sin t, z* = cos t at t = 0, with the matching velocities
-ON_REFERENCE_X0: tuple[float, ...] = (0.0, 1.0, 0.0, 1.0, 0.0, 0.0)
-DISTURBANCE_BASES = ("none", "paper")
-CONTROLLER_KEYS = ("name", "label", "gains")
-
-
-class SpecError(ValueError):
-    """A mistake in a sweep spec (named key, allowed range)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -106,40 +88,6 @@ FAMILY_IDS: dict[str, int] = {name: i + 1 for i, name in enumerate(FAMILIES)}
 DISTURBANCE_FAMILIES = ("sinusoid", "step", "gust", "band_limited", "bias")
 
 
-def _unknown(where: str, key: str, allowed: Any) -> SpecError:
-    allowed = list(allowed)
-    near = difflib.get_close_matches(key, allowed, n=1, cutoff=0.5)
-    hint = f"; did you mean {near[0]!r}?" if near else ""
-    return SpecError(f"{where}: unknown key {key!r}{hint} (valid: {', '.join(allowed)})")
-
-
-def _check_keys(where: str, table: Mapping, allowed: Any) -> None:
-    for key in table:
-        if key not in allowed:
-            raise _unknown(where, key, allowed)
-
-
-def _table(where: str, value: Any) -> dict:
-    if not isinstance(value, Mapping):
-        raise SpecError(f"{where} must be a table, got {value!r}")
-    return dict(value)
-
-
-def _number(where: str, value: Any) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        raise SpecError(f"{where} must be a number, got {value!r}")
-    v = float(value)
-    if not math.isfinite(v):
-        raise SpecError(f"{where} must be finite, got {value!r}")
-    return v
-
-
-def _integer(where: str, value: Any, low: int = 1) -> int:
-    if isinstance(value, bool) or not isinstance(value, int) or value < low:
-        raise SpecError(f"{where} must be an integer >= {low}, got {value!r}")
-    return int(value)
-
-
 def _signed(where: str, values: list[float], sign: str, unit: str) -> None:
     if sign == "nonneg" and any(v < 0 for v in values):
         raise SpecError(f"{where} must be >= 0 ({unit}), got a negative value {min(values):g}")
@@ -147,45 +95,28 @@ def _signed(where: str, values: list[float], sign: str, unit: str) -> None:
         raise SpecError(f"{where} must be > 0 ({unit}), got {min(values):g}")
 
 
-def _pair(where: str, value: Any) -> list[float]:
-    if not isinstance(value, list) or len(value) != 2:
-        raise SpecError(f"{where} must be a [low, high] pair, got {value!r}")
-    lo, hi = (_number(where, v) for v in value)
-    if hi < lo:
-        raise SpecError(f"{where}: a range needs low <= high, got [{lo:g}, {hi:g}]")
-    return [lo, hi]
-
-
-def _vector(where: str, value: Any, n: int) -> list[float]:
-    if isinstance(value, int | float) and not isinstance(value, bool):
-        return [_number(where, value)] * n
-    if not isinstance(value, list) or len(value) != n:
-        raise SpecError(f"{where} must be a number or a list of {n} numbers, got {value!r}")
-    return [_number(where, v) for v in value]
-
-
 def normalise_param(where: str, p: Param, value: Any) -> Any:
     """A family parameter in normal form (lists of floats), validated."""
     if p.kind == "range3":
         if isinstance(value, list) and len(value) == 3 and all(isinstance(v, list)
                                                                for v in value):
-            out = [_pair(f"{where}[{i}]", v) for i, v in enumerate(value)]
+            out = [pair(f"{where}[{i}]", v) for i, v in enumerate(value)]
         else:
-            out = [_pair(where, value)] * 3
+            out = [pair(where, value)] * 3
         _signed(where, [v for pr in out for v in pr], p.sign, p.unit)
         return out
     if p.kind == "range1":
-        out = _pair(where, value)
+        out = pair(where, value)
     elif p.kind in ("vec3", "vec6"):
-        out = _vector(where, value, 3 if p.kind == "vec3" else 6)
+        out = vector(where, value, 3 if p.kind == "vec3" else 6)
     elif p.kind == "number":
-        out = _number(where, value)
+        out = number(where, value)
     elif p.kind == "count":
         return _integer(where, value)
     else:  # choices
         if not isinstance(value, list) or not value:
             raise SpecError(f"{where} must be a non-empty list of values ({p.unit})")
-        out = [_number(where, v) for v in value]
+        out = [number(where, v) for v in value]
     _signed(where, out if isinstance(out, list) else [out], p.sign, p.unit)
     return out
 

@@ -6,23 +6,15 @@ that follows from it. The SHA-256 of the normalised spec identifies a sweep's re
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import itertools
-import json
 import pathlib
 from collections.abc import Mapping
 from typing import Any
 
-try:
-    import tomllib
-except ModuleNotFoundError:  # Python 3.10: the same parser, as a package
-    try:
-        import tomli as tomllib  # type: ignore[no-redef]
-    except ModuleNotFoundError:
-        tomllib = None  # type: ignore[assignment]
-
 from .._config import Config
+from .._setup import config_from_setup
 from .._simulate import steps_for
+from .._spec import parse_toml, read_text, settings_hash
 from .schema import (  # noqa: F401  (re-exported)
     DISTURBANCE_FAMILIES,
     FAMILIES,
@@ -30,40 +22,33 @@ from .schema import (  # noqa: F401  (re-exported)
     SpecError,
     grid_value,
 )
-from .sections import config_from_setup, normalise
+from .sections import normalise
 
 
-def parse_spec(text: str, base_dir: str | pathlib.Path = ".", source: str = "spec") -> SweepSpec:
-    """Parse and validate the TOML text of a sweep spec (relative paths from ``base_dir``)."""
-    if tomllib is None:
-        raise SpecError("reading a sweep spec needs Python >= 3.11 (tomllib) or the 'tomli' "
-                        "package")
-    try:
-        raw = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise SpecError(f"{source} is not valid TOML: {exc}") from None
+def parse_spec(text: str, base_dir: str | pathlib.Path = ".", source: str = "spec", *,
+               overrides: Mapping[str, Any] | None = None) -> SweepSpec:
+    """Parse and validate the TOML text of a sweep spec (relative paths from ``base_dir``);
+    ``overrides`` replace top-level keys (e.g. ``{"precision": "float64"}`` from the command
+    line; None values are ignored)."""
+    raw = parse_toml(text, source)
+    raw.update({k: v for k, v in (overrides or {}).items() if v is not None})
     try:
         return SweepSpec(normalise(raw, base_dir), text=text)
     except SpecError as exc:
         raise SpecError(f"{source}: {exc}") from None
 
 
-def load_spec(path: str | pathlib.Path) -> SweepSpec:
+def load_spec(path: str | pathlib.Path, *,
+              overrides: Mapping[str, Any] | None = None) -> SweepSpec:
     """Read a sweep spec file (``.toml``); gains files are found relative to it."""
     p = pathlib.Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise FileNotFoundError(f"sweep spec {str(p)!r} does not exist") from None
-    except UnicodeDecodeError:
-        raise SpecError(f"{p}: not a UTF-8 text file") from None
-    return parse_spec(text, p.parent, source=str(p))
+    text = read_text(p, "sweep spec")
+    return parse_spec(text, p.parent, source=str(p), overrides=overrides)
 
 
 def spec_hash(data: Mapping[str, Any]) -> str:
     """SHA-256 of the canonical JSON of a normalised spec."""
-    canon = json.dumps(data, sort_keys=True, separators=(",", ":"), allow_nan=False)
-    return hashlib.sha256(canon.encode("utf-8")).hexdigest()
+    return settings_hash(data)
 
 
 @dataclasses.dataclass(frozen=True)

@@ -10,26 +10,27 @@ Layout of ``DIR``::
 
 Every file is written atomically (temporary name, fsync, rename), so a kill at any instant
 leaves either no chunk file or a complete one. A chunk file counts as finished only if it
-reads back completely (``allow_pickle=False``; zip CRCs checked) with this spec's hash, its
-own index and every expected array; anything else is set aside and computed again.
+reads back completely (``allow_pickle=False``; zip CRCs checked) with the SHA-256 of its
+contents, this spec's hash, its own index and every expected array; anything else is set
+aside (``*.bad``) and computed again.
 """
 
 from __future__ import annotations
 
-import json
 import os
 import pathlib
-import zipfile
 from collections.abc import Iterable, Mapping
 from typing import Any
 
 import numpy as np
 
-from .._io import atomic_write_bytes, atomic_write_json, atomic_write_npz, atomic_write_text
+from .._folder import ResultsFolder, quarantine, read_npz, read_record, write_npz
+from .._io import atomic_write_bytes, atomic_write_json
 from .._metrics import metric_names
-from .spec import SpecError, SweepSpec
+from .._spec import differences
+from ..errors import InputFileError, ResultsFolderError, SpecError
+from .spec import SweepSpec
 
-RESULTS_FORMAT = "fasjax-sweep-results/1"
 CHUNK_DIGITS = 6
 
 
@@ -46,89 +47,46 @@ def expected_metrics(spec: SweepSpec) -> tuple[str, ...]:
     return metric_names(spec.diagnostics)
 
 
-def _flat(obj: Any, prefix: str = "") -> dict[str, Any]:
-    if isinstance(obj, Mapping):
-        out: dict[str, Any] = {}
-        for k, v in obj.items():
-            out.update(_flat(v, f"{prefix}.{k}" if prefix else str(k)))
-        return out
-    if isinstance(obj, list) and obj and all(isinstance(v, Mapping) for v in obj):
-        out = {}
-        for i, v in enumerate(obj):
-            out.update(_flat(v, f"{prefix}[{i}]"))
-        return out
-    return {prefix: obj}
+#: everything a sweep writes into its folder (what ``--fresh`` removes)
+OUTPUTS: tuple[str, ...] = ("chunks", "runs", "summary.json", "report.md", "figures")
 
 
-def spec_differences(old: Mapping, new: Mapping, limit: int = 4) -> list[str]:
-    """``key: old -> new`` for the first settings that differ between two normalised specs."""
-    a, b = _flat(old), _flat(new)
-    diffs = []
-    for key in sorted(set(a) | set(b)):
-        if a.get(key, "<absent>") != b.get(key, "<absent>"):
-            diffs.append(f"{key}: {a.get(key, '<absent>')!r} -> {b.get(key, '<absent>')!r}")
-    return diffs[:limit] + ([f"... ({len(diffs) - limit} more)"] if len(diffs) > limit else [])
-
-
-def _is_ours(name: str) -> bool:
-    """Temporary files of our atomic writes (``.NAME.XXXX.tmp``) do not make a folder used."""
-    return name.startswith(".") and name.endswith(".tmp")
+def results_folder(out: str | os.PathLike, spec: SweepSpec) -> ResultsFolder:
+    """The sweep's results folder ``out`` for ``spec`` (a :class:`fasjax._folder.ResultsFolder`)."""
+    return ResultsFolder(pathlib.Path(out), "sweep", spec.data, OUTPUTS, spec.text)
 
 
 def check_folder(out: str | os.PathLike, spec: SweepSpec) -> bool:
     """Raise unless ``out`` is absent, empty, or holds this very spec's results; returns
     whether it holds results of this spec already (a resume)."""
-    out = pathlib.Path(out)
-    if out.exists() and not out.is_dir():
-        raise SpecError(f"--out {str(out)!r} is a file, not a folder")
-    meta = out / "spec.json"
-    if not meta.exists():
-        used = [p.name for p in out.iterdir() if not _is_ours(p.name)] if out.exists() else []
-        if not used:
-            return False
-        if "spec.json" not in used:  # (it may have appeared meanwhile: another process)
-            raise SpecError(f"--out {str(out)!r} is not empty and holds no sweep (no "
-                            f"spec.json; found {', '.join(sorted(used)[:3])}); choose an "
-                            "empty or new folder")
-    try:
-        stored = json.loads(meta.read_text(encoding="utf-8"))
-        stored_hash, stored_spec = stored["hash"], stored["spec"]
-    except (json.JSONDecodeError, KeyError, TypeError, UnicodeDecodeError):
-        raise SpecError(f"{meta} is not a fasjax sweep record; choose another --out "
-                        "folder") from None
-    if stored_hash != spec.hash:
-        diff = "; ".join(spec_differences(stored_spec, spec.data))
-        raise SpecError(
-            f"--out {str(out)!r} holds the results of another sweep spec (stored "
-            f"{stored_hash[:12]}, this spec {spec.hash[:12]}; {diff}). Resuming needs the "
-            "same spec: use another --out folder, or delete this one to start afresh")
-    return True
+    return results_folder(out, spec).inspect()
 
 
-def prepare(out: str | os.PathLike, spec: SweepSpec) -> bool:
-    """Create (or check, for a resume) the results folder; returns True for a resume."""
-    out = pathlib.Path(out)
-    resume = check_folder(out, spec)
-    if not resume:  # spec.json first: processes starting together must find it first
-        atomic_write_json(out / "spec.json", {"format": RESULTS_FORMAT, "hash": spec.hash,
-                                              "spec": spec.data})
-        if spec.text is not None:
-            atomic_write_text(out / "spec.toml", spec.text)
-    (out / "chunks").mkdir(parents=True, exist_ok=True)
+def prepare(out: str | os.PathLike, spec: SweepSpec, fresh: bool = False) -> bool:
+    """Create (or check, for a resume) the results folder; returns True for a resume.
+    ``fresh`` discards an earlier sweep's results in ``out`` first."""
+    resume = results_folder(out, spec).claim(fresh)
+    (pathlib.Path(out) / "chunks").mkdir(parents=True, exist_ok=True)
     return resume
 
 
 def stored_spec(out: str | os.PathLike) -> SweepSpec:
     """The spec a results folder was made with (from its ``spec.json``)."""
-    meta = pathlib.Path(out) / "spec.json"
-    if not meta.exists():
-        raise FileNotFoundError(f"{str(out)!r} holds no sweep results (no spec.json)")
-    doc = json.loads(meta.read_text(encoding="utf-8"))
-    text = (meta.parent / "spec.toml").read_text(encoding="utf-8") \
-        if (meta.parent / "spec.toml").exists() else None
-    spec = SweepSpec.from_data(doc["spec"], text=text)
-    if spec.hash != doc.get("hash"):
-        raise SpecError(f"{meta}: the stored hash does not match the stored spec")
+    folder = pathlib.Path(out)
+    if not folder.is_dir():
+        raise InputFileError(f"{str(out)!r} is not a results folder")
+    record = read_record(folder)
+    if record is None:
+        raise InputFileError(f"{str(out)!r} holds no sweep results (no spec.json)")
+    if record.command != "sweep":
+        raise ResultsFolderError(f"{str(out)!r} holds the results of `fasjax "
+                                 f"{record.command}`, not of a sweep")
+    text = (folder / "spec.toml").read_text(encoding="utf-8") \
+        if (folder / "spec.toml").exists() else None
+    spec = SweepSpec.from_data(record.spec, text=text)
+    if spec.hash != record.hash:
+        raise SpecError(f"{folder / 'spec.json'}: the stored hash does not match the stored "
+                        "spec")
     return spec
 
 
@@ -145,7 +103,7 @@ def write_chunk(out: str | os.PathLike, spec: SweepSpec, index: int,
             arrays[metric_key(i, name)] = np.asarray(m[name])
     for name, value in params.items():
         arrays[f"param__{name}"] = np.asarray(value)
-    atomic_write_npz(chunk_path(out, index), arrays)
+    write_npz(chunk_path(out, index), arrays)
 
 
 def read_chunk(out: str | os.PathLike, spec: SweepSpec, index: int, *,
@@ -154,13 +112,9 @@ def read_chunk(out: str | os.PathLike, spec: SweepSpec, index: int, *,
     file is renamed ``*.bad`` (if ``set_aside``) so that it is computed again."""
     path = chunk_path(out, index)
     bad = _set_aside if set_aside else (lambda p: None)
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            arrays = {k: z[k] for k in z.files}
-    except FileNotFoundError:
+    arrays = read_npz(path, set_aside=set_aside)
+    if arrays is None:
         return None
-    except (zipfile.BadZipFile, ValueError, OSError, EOFError, KeyError):
-        return bad(path)
     info = spec.chunk(index)
     try:
         ok = (str(arrays["spec_hash"]) == spec.hash and int(arrays["chunk"]) == index
@@ -173,11 +127,8 @@ def read_chunk(out: str | os.PathLike, spec: SweepSpec, index: int, *,
 
 
 def _set_aside(path: pathlib.Path) -> None:
-    """Move an unreadable or foreign chunk file out of the way (kept for inspection)."""
-    try:
-        os.replace(path, path.with_suffix(".bad"))
-    except FileNotFoundError:
-        pass
+    """Move a foreign chunk file out of the way (kept for inspection as ``*.bad``)."""
+    quarantine(path)
     return None
 
 
@@ -225,9 +176,10 @@ def load_results(out: str | os.PathLike, spec: SweepSpec | None = None, *,
         (missing.append(i) if arrays is None else chunks.append(arrays))
     if missing:
         head = ", ".join(map(str, missing[:8])) + (" ..." if len(missing) > 8 else "")
-        raise ValueError(f"{str(out)!r}: {len(missing)} of {spec.n_chunks} chunks are not "
-                         f"finished ({head}); run the sweep again to resume, or merge the "
-                         "other hosts' folders with `fasjax sweep merge`")
+        raise ResultsFolderError(
+            f"{str(out)!r}: {len(missing)} of {spec.n_chunks} chunks are not finished ({head}); "
+            "run the sweep again to resume, or merge the other hosts' folders with `fasjax "
+            "sweep merge`")
     labels = [c["label"] for c in spec.controllers]
     cat = lambda key: np.concatenate([c[key] for c in chunks])  # noqa: E731
     res: dict[str, Any] = {
@@ -249,7 +201,7 @@ def merge_folders(out: str | os.PathLike, others: Iterable[str | os.PathLike]) -
     for other in others:
         other_spec = stored_spec(other)
         if other_spec.hash != spec.hash:
-            diff = "; ".join(spec_differences(other_spec.data, spec.data))
+            diff = "; ".join(differences(other_spec.data, spec.data))
             raise SpecError(f"{str(other)!r} holds another sweep spec than {str(out)!r} "
                             f"({diff}); only folders of the same spec can be merged")
         for i in range(spec.n_chunks):

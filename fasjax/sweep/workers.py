@@ -32,6 +32,7 @@ import threading
 import time
 from typing import Any
 
+from ..errors import SpecError
 from . import store
 from .spec import SweepSpec
 
@@ -90,10 +91,10 @@ def parse_workers(value: str | int) -> int | None:
     try:
         n = int(value)
     except (TypeError, ValueError):
-        raise ValueError(f"--workers must be 'auto' or a positive integer, got {value!r}") \
+        raise SpecError(f"--workers must be 'auto' or a positive integer, got {value!r}") \
             from None
     if n < 1:
-        raise ValueError(f"--workers must be 'auto' or a positive integer (>= 1), got {n}")
+        raise SpecError(f"--workers must be 'auto' or a positive integer (>= 1), got {n}")
     return n
 
 
@@ -107,10 +108,10 @@ def worker_place() -> tuple[int, int] | None:
     try:
         index, count, cpu, parent = (int(v) for v in value.split("/"))
     except ValueError:
-        raise ValueError(f"{WORKER_ENV} must be INDEX/COUNT/CPU/PARENT_PID, got {value!r}") \
+        raise SpecError(f"{WORKER_ENV} must be INDEX/COUNT/CPU/PARENT_PID, got {value!r}") \
             from None
     if not 0 <= index < count:
-        raise ValueError(f"{WORKER_ENV}: the index must lie in 0..{count - 1}, got {index}")
+        raise SpecError(f"{WORKER_ENV}: the index must lie in 0..{count - 1}, got {index}")
     _die_with_parent(parent)
     if cpu >= 0:
         pin_process(cpu)
@@ -151,8 +152,8 @@ def pin_process(cpu: int) -> None:
 
 
 def _worker_command(out: pathlib.Path, x64: bool) -> list[str]:
-    return [sys.executable, "-m", "fasjax", *(["--x64"] if x64 else []), "sweep", "resume",
-            str(out), "--quiet", "--no-summary", "--workers", "1"]
+    return [sys.executable, "-m", "fasjax", "sweep", "resume", str(out), "--quiet",
+            "--no-summary", "--workers", "1", "--precision", "float64" if x64 else "float32"]
 
 
 def _worker_env(index: int, count: int, cpu: int) -> dict[str, str]:
