@@ -222,7 +222,10 @@ def stages_scan(args: Any, axes: Any, step: StepParts, dt_leaf: int, run: Callab
                 break
             live = grown
         live_idx = sorted(live)
-        lam0 = [ct_f[j] for j in live_idx]
+        # a leaf made live by the closure (a later step reads it) may have no cotangent of
+        # its own at the end: it starts from zero
+        lam0 = [jnp.zeros_like(state_f[j]) if isinstance(ct_f[j], SymbolicZero) else ct_f[j]
+                for j in live_idx]
         # the recomputation stores the leaves the backward step reads: the flags and the
         # live floats; a float no live output depends on enters the step's backward as 0
         float_pos = [j for j, leaf in enumerate(state_leaves) if _is_float(leaf)]

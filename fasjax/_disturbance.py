@@ -124,6 +124,29 @@ class SumOf:
         return total
 
 
+@pytree_dataclass
+class FourierSeries:
+    """Per-channel Fourier series on given frequencies:
+    ``d_i(t) = bias_i + sum_k (sin_ik sin(w_k t) + cos_ik cos(w_k t))``.
+
+    The search space of ``fasjax falsify`` (:mod:`fasjax.falsify`); any point of it is one.
+
+    Attributes:
+        frequencies: (K,) angular frequencies w_k in rad/s, shared by the three channels.
+        sin, cos: (3, K) coefficients of sin(w_k t), cos(w_k t): m/s^2 (d1, d2), rad/s^2 (d3).
+        bias: (3,) constant offsets, in the same units.
+    """
+
+    frequencies: ArrayLike
+    sin: ArrayLike
+    cos: ArrayLike
+    bias: ArrayLike
+
+    def __call__(self, t: Array) -> Array:
+        wt = jnp.asarray(self.frequencies) * t
+        return self.bias + jnp.sum(self.sin * sin(wt) + self.cos * cos(wt), axis=-1)
+
+
 def paper_disturbance(amplitude: float = 0.02, frequency: float = math.pi) -> Sinusoid:
     """The disturbance of the paper's Section 5: ``d1 = d2 = d3 = 0.02 sin(pi t)``."""
     # NumPy leaves: building a Config must not start JAX (jax.distributed needs that)

@@ -24,10 +24,12 @@ METRIC_DOCS: dict[str, str] = {
     "max_abs_ez": "max |z - z*| over the horizon (m)",
     "rms_ex": "RMS of x - x* over the horizon (m)",
     "rms_ez": "RMS of z - z* over the horizon (m)",
-    "max_abs_ex_tail": "max |x - x*| over the second half of the horizon (m)",
-    "max_abs_ez_tail": "max |z - z*| over the second half of the horizon (m)",
-    "rms_ex_tail": "RMS of x - x* over the second half of the horizon (m)",
-    "rms_ez_tail": "RMS of z - z* over the second half of the horizon (m)",
+    "max_abs_ex_tail": "max |x - x*| over the tail of the horizon (m; the tail is the second "
+                       "half unless Options.tail_start says otherwise)",
+    "max_abs_ez_tail": "max |z - z*| over the tail of the horizon (m)",
+    "rms_ex_tail": "RMS of x - x* over the tail of the horizon (m)",
+    "rms_ez_tail": "RMS of z - z* over the tail of the horizon (m)",
+    "max_abs_theta": "max |theta| over the horizon (rad); a trajectory fails at theta_limit",
     "peak_u1": "max |u1| commanded (m/s^2)",
     "peak_u2": "max |u2| commanded (rad/s^2)",
     "max_bound_excess": "max over time of max(|u1|-u1_max, |u2|-u2_max, 0) (SI units)",
@@ -53,19 +55,28 @@ METRIC_DOCS: dict[str, str] = {
 DIAGNOSTICS: tuple[str, ...] = ("basic", "lyapunov", "full")
 _BASIC = ("max_abs_ex", "max_abs_ez", "rms_ex", "rms_ez", "max_abs_ex_tail", "max_abs_ez_tail",
           "rms_ex_tail", "rms_ez_tail", "peak_u1", "peak_u2", "max_bound_excess",
-          "bound_violation", "violation_fraction", "min_thrust", "failed", "t_fail", "V_z_max",
-          "V_z_final", "V_z_tail_max", "theorem1_ratio_z", "psi_z_max")
+          "bound_violation", "violation_fraction", "min_thrust", "max_abs_theta", "failed",
+          "t_fail", "V_z_max", "V_z_final", "V_z_tail_max", "theorem1_ratio_z", "psi_z_max")
 _LYAPUNOV = ("V_x_max", "V_x_final", "V_x_tail_max", "theorem1_ratio_x", "psi_x_max")
 _FULL = ("phi_x_max",)
 
 
-def metric_names(diagnostics: str) -> tuple[str, ...]:
-    """The metrics a diagnostics level reports."""
+_SMOOTH = ("smooth_max_abs_ex_tail", "smooth_max_abs_ez_tail", "smooth_peak_u1",
+           "smooth_peak_u2")
+#: whether each smooth maximum counts the tail only (else the whole horizon)
+_SMOOTH_OF = {"smooth_max_abs_ex_tail": True, "smooth_max_abs_ez_tail": True,
+              "smooth_peak_u1": False, "smooth_peak_u2": False}
+
+
+def metric_names(diagnostics: str, smooth: bool = False) -> tuple[str, ...]:
+    """The metrics a diagnostics level reports (``smooth``: with the smooth maxima)."""
     names = _BASIC
     if diagnostics in ("lyapunov", "full"):
         names += _LYAPUNOV
     if diagnostics == "full":
         names += _FULL
+    if smooth:
+        names += _SMOOTH
     return names
 
 
@@ -103,7 +114,7 @@ class Chunk(NamedTuple):
     """The samples of one trajectory over a chunk of L instants (leading axis L).
 
     e_x: (4, L) Delta x and its first three derivatives (true where computed, else zeros).
-    e_z: (2, L) Delta z, Delta z'. u_raw, u_app: (2, L) commanded and applied inputs.
+    e_z: (2, L) Delta z, Delta z'. theta: (L,) pitch in rad. u_raw: (2, L) commanded inputs.
     thrust_min: (L,) min(f1, f2) in N. psi_x, psi_z, phi_x: (L,) lumped disturbances.
     alive: (L,) bool, False after a failure. diag: (L,) bool, where the lyapunov/full
     diagnostics were computed. t: (L,) times in s. tail: (L,) bool.
@@ -111,6 +122,7 @@ class Chunk(NamedTuple):
 
     e_x: Array
     e_z: Array
+    theta: Array
     u_raw: Array
     thrust_min: Array
     psi_x: Array
@@ -127,22 +139,48 @@ ACCUMULATORS: tuple[str, ...] = (
     "sse_ex_tail", "sse_ez_tail", "n_tail", "peak_u1", "peak_u2", "max_bound_excess",
     "n_violation", "min_thrust", "V_z_max", "V_z_final", "V_z_tail_max", "theorem1_ratio_z",
     "psi_z_max", "V_x_max", "V_x_final", "V_x_tail_max", "theorem1_ratio_x", "psi_x_max",
-    "phi_x_max", "V0_x", "V0_z")
+    "phi_x_max", "V0_x", "V0_z", "max_abs_theta")
+#: running (maximum, sum of (|a|/maximum)^p) of each smooth maximum
+SMOOTH_ACCUMULATORS: tuple[str, ...] = tuple(
+    f"{name}_{part}" for name in _SMOOTH for part in ("m", "s"))
 
 
-def init_accumulators(dtype: jnp.dtype) -> dict[str, Array]:
-    """Zeroed accumulators for one trajectory."""
-    acc = {k: jnp.zeros((), dtype) for k in ACCUMULATORS}
+def init_accumulators(dtype: jnp.dtype, smooth: bool = False) -> dict[str, Array]:
+    """Zeroed accumulators for one trajectory (``smooth``: with the smooth maxima's)."""
+    names = ACCUMULATORS + (SMOOTH_ACCUMULATORS if smooth else ())
+    acc = {k: jnp.zeros((), dtype) for k in names}
     acc["min_thrust"] = jnp.full((), jnp.inf, dtype)
     return acc
 
 
+def smooth_max_update(m: Array, s: Array, values: Array, mask: Array,
+                      p: float) -> tuple[Array, Array]:
+    """Fold ``values`` (>= 0, where ``mask``) into a running power mean of exponent ``p``:
+    ``m`` is the maximum so far and ``s`` the sum of ``(v/m)^p``, so that nothing overflows
+    whatever the values' scale (the ratios are <= 1)."""
+    zero = jnp.zeros((), values.dtype)
+    v = jnp.where(mask, values, zero)
+    m_new = jnp.maximum(m, jnp.max(v))
+    safe = jnp.maximum(m_new, jnp.finfo(values.dtype).tiny)
+    scale = jnp.where(m > 0, (m / safe) ** p, zero)
+    s_new = s * scale + jnp.sum(jnp.where(mask, (v / safe) ** p, zero))
+    return m_new, s_new
+
+
+def smooth_max_value(m: Array, s: Array, n: Array, p: float) -> Array:
+    """The power mean ``m (s/n)^(1/p) = (mean v^p)^(1/p)`` of the values folded so far: below
+    their maximum, equal to it when all are equal, and tending to it as ``p`` grows."""
+    safe = jnp.maximum(s / jnp.maximum(n, jnp.ones_like(n)), jnp.finfo(s.dtype).tiny)
+    return jnp.where(s > 0, m * safe ** (1.0 / p), jnp.zeros_like(m))
+
+
 def accumulate(acc: dict[str, Array], ch: Chunk, u_max: Array, cert: Certificate,
-               diagnostics: str) -> dict[str, Array]:
+               diagnostics: str, smooth_p: float = 0.0) -> dict[str, Array]:
     """Fold a chunk of samples into the accumulators.
 
     The first chunk starts at t = 0 and sets V(0) for the envelope of eq. (34), computed by
     the same operations as every later V, so that the ratio at t = 0 is exactly 1.
+    ``smooth_p > 0`` also folds the smooth maxima (power means of exponent ``smooth_p``).
     """
     dtype = acc["n"].dtype
     first = acc["n"] == 0
@@ -176,6 +214,13 @@ def accumulate(acc: dict[str, Array], ch: Chunk, u_max: Array, cert: Certificate
     au = jnp.abs(ch.u_raw)
     mx("peak_u1", au[0])
     mx("peak_u2", au[1])
+    mx("max_abs_theta", jnp.abs(ch.theta))
+    if smooth_p > 0:
+        for name, values, mask in (("smooth_max_abs_ex_tail", aex, wt),
+                                   ("smooth_max_abs_ez_tail", aez, wt),
+                                   ("smooth_peak_u1", au[0], w), ("smooth_peak_u2", au[1], w)):
+            out[f"{name}_m"], out[f"{name}_s"] = smooth_max_update(
+                acc[f"{name}_m"], acc[f"{name}_s"], values, mask, smooth_p)
     excess = jnp.maximum(jnp.maximum(au[0] - u_max[0], au[1] - u_max[1]), zero)
     mx("max_bound_excess", excess)
     add("n_violation", (excess > 0).astype(dtype))
@@ -205,8 +250,8 @@ def accumulate(acc: dict[str, Array], ch: Chunk, u_max: Array, cert: Certificate
     return out
 
 
-def finalize(acc: dict[str, Array], failed: Array, t_fail: Array,
-             diagnostics: str) -> dict[str, Array]:
+def finalize(acc: dict[str, Array], failed: Array, t_fail: Array, diagnostics: str,
+             smooth_p: float = 0.0) -> dict[str, Array]:
     """Turn accumulators into the metrics of :data:`METRIC_DOCS` (those the level computes)."""
     one = jnp.ones((), acc["n"].dtype)
     n = jnp.maximum(acc["n"], one)
@@ -219,4 +264,9 @@ def finalize(acc: dict[str, Array], failed: Array, t_fail: Array,
         "violation_fraction": acc["n_violation"] / n,
         "failed": failed, "t_fail": t_fail,
     }
-    return {k: derived[k] if k in derived else acc[k] for k in metric_names(diagnostics)}
+    if smooth_p > 0:
+        for name, tail in _SMOOTH_OF.items():
+            derived[name] = smooth_max_value(acc[f"{name}_m"], acc[f"{name}_s"],
+                                             nt if tail else n, smooth_p)
+    return {k: derived[k] if k in derived else acc[k]
+            for k in metric_names(diagnostics, smooth_p > 0)}

@@ -7,10 +7,13 @@ obtained by automatic differentiation (:func:`reference_derivatives`), never typ
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from typing import Any
 
+import jax
 import jax.numpy as jnp
+import numpy as np
 from jax import Array
 from jax.typing import ArrayLike
 
@@ -99,3 +102,18 @@ class CallableReference:
 
     def __call__(self, t: Array) -> Array:
         return jnp.asarray(self.fn(t))
+
+
+def state_on_reference(reference: Any, gravity: float, t: float = 0.0) -> np.ndarray:
+    """The state (6,) that lies exactly on ``reference`` at time ``t`` (s), attitude included.
+
+    Differential flatness of eqs. (1)-(2) with d = 0: ``u1 sin(theta) = x*''``,
+    ``u1 cos(theta) = g + z*''``, so ``theta* = atan2(x*'', g + z*'')`` and
+    ``theta*' = (x*''' (g + z*'') - x*'' z*''') / ((g + z*'')^2 + x*''^2)``.
+    """
+    with jax.enable_x64(True):
+        r = np.asarray(reference_derivatives(reference, np.float64(t)), dtype=float)
+    ax, az = r[0, 2], gravity + r[1, 2]
+    theta = math.atan2(ax, az)
+    theta_dot = (r[0, 3] * az - ax * r[1, 3]) / (az * az + ax * ax)
+    return np.array([r[0, 0], r[1, 0], theta, r[0, 1], r[1, 1], theta_dot])

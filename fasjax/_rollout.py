@@ -126,6 +126,10 @@ class Options(NamedTuple):
             RK4 written out stage by stage (``fasjax._adjoint``), 2-2.5x faster in reverse
             mode on a CPU; continuous control (``control_every = 0``) and ``save_every = 0``
             only, and reverse mode only (``jax.jvp``/``jax.jacfwd`` raise).
+        tail_start: the step at which the metrics' "tail" begins (``*_tail`` metrics: the
+            post-transient errors); -1 for the second half, ``n_steps // 2``.
+        smooth_p: > 0 adds the smooth maxima (``smooth_max_abs_ex_tail``, ...): power means
+            ``(mean |a|^p)^(1/p)`` of this exponent, for gradients of a peak.
     """
 
     n_steps: int
@@ -136,9 +140,16 @@ class Options(NamedTuple):
     block: int = 2048
     diagnostics_every: int = 1
     adjoint: str = "checkpoint"
+    tail_start: int = -1
+    smooth_p: float = 0.0
 
 
 ADJOINTS = ("checkpoint", "stages")
+
+
+def tail_start(opts: Options) -> int:
+    """The first step of the metrics' tail (the second half unless ``opts.tail_start``)."""
+    return opts.n_steps // 2 if opts.tail_start < 0 else opts.tail_start
 
 
 def check_adjoint(opts: Options) -> None:
@@ -446,8 +457,9 @@ def _chunk(shared: Shared, recs: dict[str, Array], t: Array, refs: Array, tail: 
     u_app = _applied(shared, recs["u_raw"], opts).T
     f1, f2 = thrusts_from_inputs(u_app.T, shared.nominal_mass, shared.nominal_inertia)
     diag = recs["diag"] if "diag" in recs else jnp.ones((L,), bool)
-    return Chunk(e_x=e_x, e_z=e_z, u_raw=u_raw, thrust_min=jnp.minimum(f1, f2), psi_x=psi_x,
-                 psi_z=recs["d2"], phi_x=phi_x, alive=recs["alive"], diag=diag, t=t, tail=tail)
+    return Chunk(e_x=e_x, e_z=e_z, theta=s[:, 2], u_raw=u_raw,
+                 thrust_min=jnp.minimum(f1, f2), psi_x=psi_x, psi_z=recs["d2"], phi_x=phi_x,
+                 alive=recs["alive"], diag=diag, t=t, tail=tail)
 
 
 def _saved(shared: Shared, recs: dict[str, Array], ch: Chunk, opts: Options) -> dict:
@@ -469,7 +481,7 @@ def _init(shared: Shared, scen: Scenario, opts: Options) -> tuple[_Carry, dict]:
     hold = _Hold(jnp.zeros(2, dtype), jnp.zeros(2, dtype), jnp.ones((), bool))
     carry = _Carry(tuple(s[i] for i in range(6)), c, hold, jnp.ones((), bool),
                    jnp.full((), jnp.inf, dtype))
-    return carry, init_accumulators(dtype)
+    return carry, init_accumulators(dtype, opts.smooth_p > 0)
 
 
 def _step(shared: Shared, scen: Scenario, carry: _Carry, k: Array, ref_table: Array,
@@ -536,7 +548,7 @@ def rollout_block(shared: Shared, scen: Scenario, ref_table: Array,
     """
     L = chunk_length(opts)
     n_chunks = opts.n_steps // L
-    half = opts.n_steps // 2
+    tail = tail_start(opts)
     dtype = scen.x0.dtype
     # batch-last carry: vmap with axis -1 for everything the scans carry
     # the per-trajectory parameters too: (..., batch), so that a disturbance's three
@@ -548,13 +560,14 @@ def rollout_block(shared: Shared, scen: Scenario, ref_table: Array,
 
     def chunk_of(r: dict, ks: Array, sh: Shared = shared, tbl: Array = ref_table) -> Chunk:
         """One trajectory's records r at instants ks (leading axis) as a metrics Chunk."""
-        return _chunk(sh, r, ks.astype(dtype) * sh.dt, tbl[2 * ks], ks >= half, opts)
+        return _chunk(sh, r, ks.astype(dtype) * sh.dt, tbl[2 * ks], ks >= tail, opts)
 
     def fold(acc: dict, recs: dict, ks: Array, sh: Shared = shared,
              tbl: Array = ref_table) -> dict:
         """Fold records (batch last; leading axis: instants ks) into the accumulators."""
         def one(a: dict, r: dict) -> dict:
-            return accumulate(a, chunk_of(r, ks, sh, tbl), sh.u_max, sh.cert, opts.diagnostics)
+            return accumulate(a, chunk_of(r, ks, sh, tbl), sh.u_max, sh.cert, opts.diagnostics,
+                              opts.smooth_p)
 
         axes = jax.tree_util.tree_map(lambda _: -1, recs)
         return jax.vmap(one, in_axes=(-1, axes), out_axes=-1)(acc, recs)
@@ -594,7 +607,7 @@ def rollout_block(shared: Shared, scen: Scenario, ref_table: Array,
     last = jax.tree_util.tree_map(lambda a: a[None], last)
     k_end = jnp.full((1,), opts.n_steps, jnp.int32)
     acc = fold(acc, last, k_end)
-    metrics = jax.vmap(lambda a, al, tf: finalize(a, ~al, tf, opts.diagnostics),
+    metrics = jax.vmap(lambda a, al, tf: finalize(a, ~al, tf, opts.diagnostics, opts.smooth_p),
                        in_axes=(-1, -1, -1))(acc, carry.alive, carry.t_fail)
     if not opts.save_every:
         return metrics, {}
