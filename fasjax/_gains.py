@@ -9,7 +9,7 @@ values before anything is compiled and raise ``ValueError`` with a sentence sayi
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, cast
 
 import jax.numpy as jnp
 import numpy as np
@@ -23,10 +23,11 @@ GAIN_METHODS: tuple[str, ...] = ("lemma2", "polynomial")
 
 
 def companion(gains: ArrayLike) -> Array:
-    """The matrix Phi(A_{0~n-1}) of Section 2.1 for a single-input chain (r = 1).
+    """The matrix Phi(A_{0~n-1}) of Section 2.1 for a single-input chain (r = 1), shape (n, n).
 
-    ``gains = [A_0, ..., A_{n-1}]``; Phi has ones on the superdiagonal and ``-gains`` as its
-    last row, so that ``e' = Phi e`` is ``e^(n) + A_{n-1} e^(n-1) + ... + A_0 e = 0``.
+    ``gains = [A_0, ..., A_{n-1}]``, shape (n,); Phi has ones on the superdiagonal and
+    ``-gains`` as its last row, so that ``e' = Phi e`` is
+    ``e^(n) + A_{n-1} e^(n-1) + ... + A_0 e = 0``.
     """
     a = jnp.asarray(gains)
     n = a.shape[-1]
@@ -35,13 +36,17 @@ def companion(gains: ArrayLike) -> Array:
 
 
 def pole_matrix(poles: ArrayLike) -> Array:
-    """The eigenvalue matrix F = diag(poles) of Lemma 2 (complex if any pole is complex)."""
+    """The eigenvalue matrix F = diag(poles) of Lemma 2, shape (n, n) from poles of shape (n,)
+    (complex if any pole is complex)."""
     return jnp.diag(jnp.asarray(poles))
 
 
 def _common(Z: ArrayLike, F: ArrayLike) -> tuple[Any, Any, Any]:
     """Z as a row and F in a common dtype, with the array module to use: NumPy for NumPy
-    input (the checks that run before anything is traced), jax.numpy otherwise."""
+    input (the checks that run before anything is traced), jax.numpy otherwise.
+
+    Typed ``Any``: the arrays are NumPy or JAX arrays according to that module.
+    """
     xp = np if isinstance(Z, np.ndarray | list | tuple) and isinstance(F, np.ndarray) else jnp
     Z = xp.atleast_2d(xp.asarray(Z))
     F = xp.asarray(F)
@@ -49,31 +54,34 @@ def _common(Z: ArrayLike, F: ArrayLike) -> tuple[Any, Any, Any]:
     return Z.astype(dtype), F.astype(dtype), xp
 
 
-def lemma2_V(Z: ArrayLike, F: ArrayLike) -> Array:
-    """V(Z, F) = [Z; Z F; ...; Z F^{n-1}] of eq. (24) (r = 1: Z is a row of length n)."""
-    Z, F, xp = _common(Z, F)
-    rows = [Z]
-    for _ in range(F.shape[0] - 1):
-        rows.append(rows[-1] @ F)
+def lemma2_V(Z: ArrayLike, F: ArrayLike) -> Array | np.ndarray:
+    """V(Z, F) = [Z; Z F; ...; Z F^{n-1}] of eq. (24), shape (n, n) (r = 1: Z is a row of
+    length n, F is (n, n)); a NumPy array for NumPy input, a JAX array otherwise."""
+    row, mat, xp = _common(Z, F)
+    rows = [row]
+    for _ in range(mat.shape[0] - 1):
+        rows.append(rows[-1] @ mat)
     return xp.concatenate(rows, axis=0)
 
 
 def lemma2_gains(Z: ArrayLike, F: ArrayLike) -> Array:
-    """A_{0~n-1} = -Z F^n V^{-1}(Z, F), eq. (23); requires det V != 0 (eq. 25).
+    """A_{0~n-1} = -Z F^n V^{-1}(Z, F), eq. (23), shape (n,) from Z of shape (n,) and F of
+    shape (n, n); requires det V != 0 (eq. 25).
 
     For a single-input chain the result does not depend on Z and equals the coefficients of
     the characteristic polynomial of F (lowest order first, leading 1 dropped).
     """
-    Z, F, _ = _common(Z, F)
-    V = lemma2_V(Z, F)
-    ZFn = Z @ jnp.linalg.matrix_power(F, F.shape[0])
+    row, mat, _ = _common(Z, F)
+    V = lemma2_V(row, mat)
+    ZFn = row @ jnp.linalg.matrix_power(mat, mat.shape[0])
     # row vector times V^{-1}: solve V^T a^T = -(Z F^n)^T
     a = -jnp.linalg.solve(V.T, ZFn.T)[:, 0]
     return jnp.real(a) if jnp.iscomplexobj(a) else a
 
 
 def characteristic_coefficients(poles: ArrayLike) -> Array:
-    """Coefficients [c_0, ..., c_{n-1}] of prod_i (s - p_i) = s^n + c_{n-1} s^{n-1} + ... + c_0.
+    """Coefficients [c_0, ..., c_{n-1}] of prod_i (s - p_i) = s^n + c_{n-1} s^{n-1} + ... + c_0,
+    shape (n,) from poles of shape (n,).
 
     The independent route to the same gains as Lemma 2 for r = 1 (and the only one when a
     pole is repeated, since then V of eq. 24 is singular for a diagonal F).
@@ -88,7 +96,8 @@ def characteristic_coefficients(poles: ArrayLike) -> Array:
 
 
 def condition1_margin(poles: ArrayLike, mu: ArrayLike) -> Array:
-    """``max_i Re(lambda_i) + mu/2``: Condition 1 (Re lambda_i < -mu/2) holds iff it is < 0."""
+    """``max_i Re(lambda_i) + mu/2``, a scalar from poles of shape (n,): Condition 1
+    (Re lambda_i < -mu/2) holds iff it is < 0."""
     return jnp.max(jnp.real(jnp.asarray(poles))) + 0.5 * mu
 
 
@@ -97,7 +106,8 @@ def lyapunov_P(Phi: ArrayLike, mu: ArrayLike, Q: ArrayLike) -> Array:
     ``Phi^T P + P Phi = -mu P - Q <= -mu P``.
 
     Solved as a Kronecker-product linear system inside JAX, so it is differentiable in
-    Phi (the gains) and mu. Needs Condition 1 (Phi + mu/2 I Hurwitz).
+    Phi (the gains) and mu. Needs Condition 1 (Phi + mu/2 I Hurwitz). Phi and Q are (n, n),
+    and so is P.
     """
     Phi = jnp.asarray(Phi)
     n = Phi.shape[0]
@@ -112,7 +122,8 @@ def lyapunov_P(Phi: ArrayLike, mu: ArrayLike, Q: ArrayLike) -> Array:
 
 def eigvec_P(V: ArrayLike) -> Array:
     """P = V^{-H} V^{-1} from Lemma 2's V (Phi = V F V^{-1}); it satisfies eq. (28) for any
-    mu <= 2 min_i |Re lambda_i|, since Phi^T P + P Phi = V^{-H} 2 Re(F) V^{-1}."""
+    mu <= 2 min_i |Re lambda_i|, since Phi^T P + P Phi = V^{-H} 2 Re(F) V^{-1}. V and P are
+    (n, n)."""
     W = jnp.linalg.inv(jnp.asarray(V))
     P = jnp.conj(W.T) @ W
     P = jnp.real(P) if jnp.iscomplexobj(P) else P
@@ -120,7 +131,8 @@ def eigvec_P(V: ArrayLike) -> Array:
 
 
 def p_last_column(P: ArrayLike) -> Array:
-    """P_L = P [0; I_r] = P_n, eq. (30): the last block column of P (r = 1: a vector)."""
+    """P_L = P [0; I_r] = P_n, eq. (30): the last block column of P (r = 1: shape (n,) from P
+    of shape (n, n))."""
     return jnp.asarray(P)[:, -1]
 
 
@@ -129,9 +141,10 @@ def compensator_gain(P: ArrayLike, rho: ArrayLike, epsilon: ArrayLike) -> Array:
 
     The compensator adds ``-(rho^2/4 eps) P_L^T e`` to the designed highest derivative, so the
     effective feedback row is ``K = A + (rho^2/4 eps) P_L^T`` (``rho`` in the channel's
-    disturbance units, ``eps`` > 0 the size of the ultimate bound).
+    disturbance units, ``eps`` > 0 the size of the ultimate bound). P is (n, n), the row (n,).
     """
-    return (rho * rho / (4.0 * epsilon)) * p_last_column(P)
+    # NumPy's stubs type a NumPy scalar times a JAX array as an ndarray; it is a JAX array.
+    return cast(Array, (rho * rho / (4.0 * epsilon)) * p_last_column(P))
 
 
 @pytree_dataclass
@@ -176,7 +189,10 @@ class FASGains:
 def design_channel(poles: ArrayLike, Z: ArrayLike, mu: ArrayLike, epsilon: ArrayLike,
                    rho: ArrayLike, *, robust: bool = True, p_method: str = "lyapunov",
                    q: ArrayLike = 1.0, gain_method: str = "lemma2") -> ChannelGains:
-    """Design one channel: Lemma 2 gains, P by ``p_method``, and the compensated row K."""
+    """Design one channel: Lemma 2 gains, P by ``p_method``, and the compensated row K.
+
+    ``poles`` and ``Z`` have shape (n,); ``mu``, ``epsilon``, ``rho`` and ``q`` are scalars.
+    """
     poles = jnp.asarray(poles)
     F = pole_matrix(poles)
     if gain_method == "lemma2":
@@ -204,14 +220,14 @@ def design_gains(x_poles: ArrayLike, z_poles: ArrayLike, *, mu: ArrayLike, epsil
     """Design both subsystems (traceable: call it inside ``jit``/``grad`` for tuning).
 
     Args:
-        x_poles: the 4 eigenvalues of F1 (x-subsystem II), 1/s.
-        z_poles: the 2 eigenvalues of F2 (z-subsystem I), 1/s.
+        x_poles: (4,) the eigenvalues of F1 (x-subsystem II), 1/s.
+        z_poles: (2,) the eigenvalues of F2 (z-subsystem I), 1/s.
         mu: decay rate of the Lyapunov certificate (1/s), Condition 1: Re lambda < -mu/2.
         epsilon: compensator parameter eps > 0 (the ultimate-bound size).
-        rho: (rho1, rho2), bounds of the x- and z-channel lumped disturbances.
+        rho: (2,) (rho1, rho2), bounds of the x- and z-channel lumped disturbances.
         robust: include the compensator term (rho^2/4eps) P_L^T.
         p_method: "lyapunov" (Q = q I) or "eigvec" (P = V^-T V^-1).
-        x_Z, z_Z: Lemma 2's free row Z (default all ones).
+        x_Z, z_Z: (4,) and (2,) Lemma 2's free row Z (default all ones).
         gain_method: "lemma2" (eq. 23) or "polynomial" (characteristic coefficients).
     """
     x_poles = jnp.asarray(x_poles)
@@ -219,9 +235,10 @@ def design_gains(x_poles: ArrayLike, z_poles: ArrayLike, *, mu: ArrayLike, epsil
     rho = jnp.asarray(rho)
     x_Z = jnp.ones(x_poles.shape, x_poles.dtype) if x_Z is None else x_Z
     z_Z = jnp.ones(z_poles.shape, z_poles.dtype) if z_Z is None else z_Z
-    common = dict(robust=robust, p_method=p_method, q=q, gain_method=gain_method)
-    gx = design_channel(x_poles, x_Z, mu, epsilon, rho[0], **common)
-    gz = design_channel(z_poles, z_Z, mu, epsilon, rho[1], **common)
+    gx = design_channel(x_poles, x_Z, mu, epsilon, rho[0], robust=robust, p_method=p_method,
+                        q=q, gain_method=gain_method)
+    gz = design_channel(z_poles, z_Z, mu, epsilon, rho[1], robust=robust, p_method=p_method,
+                        q=q, gain_method=gain_method)
     dtype = gx.A.dtype
     return FASGains(x=gx, z=gz, mu=jnp.asarray(mu, dtype), epsilon=jnp.asarray(epsilon, dtype),
                     robust=robust, p_method=p_method)
@@ -244,7 +261,7 @@ def check_condition1(name: str, poles: Sequence[complex], mu: float) -> None:
 def check_poles(name: str, poles: Sequence[complex], n: int, *, need_distinct: bool) -> None:
     """Raise ValueError for a wrong count, non-finite values, unpaired complex poles, or (when
     V of eq. 24 must be inverted) repeated poles."""
-    p = np.asarray(poles, dtype=complex)
+    p = np.asarray(poles, dtype=np.complex128)
     if p.shape != (n,):
         raise ValueError(f"{name} must hold exactly {n} poles, got {len(p)}: {tuple(poles)}")
     if not np.all(np.isfinite(p)):
