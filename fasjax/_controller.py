@@ -13,18 +13,24 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-from typing import Any, NamedTuple, Protocol, runtime_checkable
+from typing import Any, NamedTuple, Protocol, TypeAlias, cast, runtime_checkable
 
 import jax
+import jax.core
 import jax.numpy as jnp
 import numpy as np
 from jax import Array
+from jax.typing import ArrayLike
 
 from ._math import _computed_once, sincos
 from ._pytree import pytree_dataclass, static
 from ._reference import reference_derivatives
 
 EQ19_VARIANTS: tuple[str, ...] = ("corrected", "printed")
+
+#: a short vector the law only indexes: an array, or a tuple of its components (the state's
+#: six rows, the gains split into scalars, an error and its derivatives)
+Components: TypeAlias = "Array | tuple[Array, ...]"
 
 
 class ControlOutput(NamedTuple):
@@ -37,7 +43,7 @@ class ControlOutput(NamedTuple):
         valid: False where the law is singular (the rollout then marks the trajectory failed).
     """
 
-    u: Array
+    u: Array | tuple[Array, Array]
     dstate: Any
     valid: Array
 
@@ -69,8 +75,11 @@ class Controller(Protocol):
 # Subsystem I (z): eqs. (6), (7), (17)
 # --------------------------------------------------------------------------------------
 
-def r1_eq7(gravity: Array, z_ref: Array, ez: Array, Kz: Array) -> Array:
-    """R1 = g + z*'' - K_z (Delta z, Delta z'), eq. (7), in m/s^2 (the vertical thrust demand)."""
+def r1_eq7(gravity: Array, z_ref: Array, ez: Components, Kz: Components) -> Array:
+    """R1 = g + z*'' - K_z (Delta z, Delta z'), eq. (7), in m/s^2 (the vertical thrust demand).
+
+    ``z_ref``: (5,) z* and its derivatives; ``ez``: (Delta z, Delta z'); ``Kz``: (2,).
+    """
     return gravity + z_ref[2] - (Kz[0] * ez[0] + Kz[1] * ez[1])
 
 
@@ -80,10 +89,10 @@ def u1_eq6(R1: Array, cos_theta: Array) -> Array:
 
 
 def r1_derivatives_eq17(gravity: Array, z_ref: Array, ez_dot: Array, R1: Array,
-                        Kz: Array) -> tuple[Array, Array]:
+                        Kz: Components) -> tuple[Array, Array]:
     """(R1', R1''), eq. (17), from the nominal model: ``Delta z'' = R1 - g - z*''``,
     ``R1' = z*''' - K_z (Delta z', Delta z'')``, ``Delta z''' = R1' - z*'''``,
-    ``R1'' = z*'''' - K_z (Delta z'', Delta z''')`` (m/s^3, m/s^4)."""
+    ``R1'' = z*'''' - K_z (Delta z'', Delta z''')`` (m/s^3, m/s^4); ``z_ref`` (5,), ``Kz`` (2,)."""
     ez_ddot = R1 - gravity - z_ref[2]
     R1_dot = z_ref[3] - (Kz[0] * ez_dot + Kz[1] * ez_ddot)
     ez_dddot = R1_dot - z_ref[3]
@@ -101,13 +110,13 @@ def u1_dot_eq14(R1: Array, R1_dot: Array, sin_t: Array, cos_t: Array,
     return (R1_dot * cos_t + R1 * theta_dot * sin_t) / (cos_t * cos_t)
 
 
-def x_ddot_eq10(u1: Array, sin_t: Array) -> Array:
+def x_ddot_eq10(u1: Array, sin_t: ArrayLike) -> Array:
     """Nominal x'' = u1 sin(theta), eq. (10) with d1 = 0 (m/s^2)."""
     return u1 * sin_t
 
 
-def x_dddot_eq11(u1: Array, u1_dot: Array, sin_t: Array, cos_t: Array,
-                 theta_dot: Array) -> Array:
+def x_dddot_eq11(u1: Array, u1_dot: Array, sin_t: ArrayLike, cos_t: ArrayLike,
+                 theta_dot: ArrayLike) -> Array:
     """Nominal x''' = u1' sin(theta) + u1 theta' cos(theta), eq. (11) with d1' = 0 (m/s^3)."""
     return u1_dot * sin_t + u1 * theta_dot * cos_t
 
@@ -183,8 +192,10 @@ class _LawPoint(NamedTuple):
     ok_cos: Array
     ok_r1: Array
     R1_s: Array  # R1, 1 where |R1| <= r1_min
-    ez: tuple  # Delta z and its first three derivatives on the nominal model
-    ex: tuple  # Delta x and its first three derivatives on the nominal model
+    #: Delta z and its first three derivatives on the nominal model
+    ez: tuple[Array, Array, Array, Array]
+    #: Delta x and its first three derivatives on the nominal model
+    ex: tuple[Array, Array, Array, Array]
     R1: Array
     R1_dot: Array
     R1_ddot: Array
@@ -196,8 +207,8 @@ class _LawPoint(NamedTuple):
     W2: Array
 
 
-def _law_point(y: Any, ref: Array, Kx: Any, Kz: Any, gravity: Array, cos_min: float,
-               r1_min: float) -> _LawPoint:
+def _law_point(y: Components, ref: Array, Kx: Components, Kz: Components, gravity: Array,
+               cos_min: float, r1_min: float) -> _LawPoint:
     """Eqs. (6), (7), (10)-(17) at state ``y`` (the six components, stacked or as a tuple):
     everything eq. (18) needs, with the singular denominators replaced by 1 (double
     ``where``)."""
@@ -226,7 +237,8 @@ def _law_point(y: Any, ref: Array, Kx: Any, Kz: Any, gravity: Array, cos_min: fl
 
 def fas_law(y: Array, ref: Array, Kx: Array, Kz: Array, gravity: Array, *,
             eq19: str = "corrected", cos_min: float = 0.0, r1_min: float = 0.0) -> FASTerms:
-    """Evaluate the FAS control law (eqs. 6, 7, 13-18) at state ``y`` and reference ``ref``.
+    """Evaluate the FAS control law (eqs. 6, 7, 13-18) at state ``y`` (6,) and reference
+    ``ref`` (2, 5), with the feedback rows ``Kx`` (4,) and ``Kz`` (2,).
 
     Where the law is singular (cos(theta) <= cos_min or |R1| <= r1_min) ``valid`` is False and
     the divisions use a harmless denominator, so values and gradients stay finite
@@ -248,14 +260,15 @@ def fas_law(y: Array, ref: Array, Kx: Array, Kz: Array, gravity: Array, *,
 # --------------------------------------------------------------------------------------
 
 @functools.partial(jax.custom_vjp, nondiff_argnums=(5, 6))
-def fas_inputs(y: Any, ref: Array, Kx: Any, Kz: Any, gravity: Array, cos_min: float = 0.0,
-               r1_min: float = 0.0) -> tuple[Array, Array]:
+def fas_inputs(y: Components, ref: Array, Kx: Components, Kz: Components, gravity: Array,
+               cos_min: float = 0.0, r1_min: float = 0.0) -> tuple[Array, Array]:
     """(u1, u2) of the corrected FAS law (eqs. 6, 7, 13-18, eq. 19 corrected): the values of
     :func:`fas_law`, with the adjoint of those equations written out by hand as its reverse
     mode (a ``jax.custom_vjp``: reverse mode only, ``jax.jvp`` raises).
 
-    ``y`` may be the six state components stacked or as a tuple, and ``Kx``, ``Kz`` arrays or
-    tuples of scalars; their cotangents come back in the same form.
+    ``y`` may be the six state components stacked (6,) or as a tuple, and ``Kx``, ``Kz``
+    arrays (4,), (2,) or tuples of scalars; their cotangents come back in the same form.
+    ``ref`` is (2, 5).
 
     Why by hand: JAX's reverse mode of the law is exact, but XLA's CPU compiler fuses each of
     the twelve cotangent rows (state and gains) into its own loop, each recomputing the shared
@@ -270,8 +283,9 @@ def fas_inputs(y: Any, ref: Array, Kx: Any, Kz: Any, gravity: Array, cos_min: fl
     return p.u1, u2_eq18_corrected(p.v, p.R2, p.W1, p.W2, p.R1_s, p.sin_t, p.cos_s)
 
 
-def _fas_inputs_fwd(y: Any, ref: Array, Kx: Any, Kz: Any, gravity: Array, cos_min: float,
-                    r1_min: float) -> tuple[tuple[Array, Array], tuple]:
+def _fas_inputs_fwd(y: Components, ref: Array, Kx: Components, Kz: Components,
+                    gravity: Array, cos_min: float, r1_min: float
+                    ) -> tuple[tuple[Array, Array], tuple]:
     return fas_inputs(y, ref, Kx, Kz, gravity, cos_min, r1_min), (y, ref, Kx, Kz, gravity)
 
 
@@ -388,8 +402,10 @@ class FASController:
         pass (reverse mode only). The printed eq. (19) variant falls back to :meth:`step`."""
         if self.eq19 != "corrected":
             return self.step(cstate, y, t, ref)
-        u1, u2 = fas_inputs(y, ref, self.Kx, self.Kz, self.gravity, self.cos_min,
-                            self.r1_min)
+        # ``jax.custom_vjp``'s untyped constructor hides the wrapped function's return type
+        u1, u2 = cast("tuple[Array, Array]",
+                      fas_inputs(y, ref, self.Kx, self.Kz, self.gravity, self.cos_min,
+                                 self.r1_min))
         valid = fas_law(y, ref, self.Kx, self.Kz, self.gravity, cos_min=self.cos_min,
                         r1_min=self.r1_min).valid
         return ControlOutput((u1, u2), (), valid)
@@ -420,7 +436,7 @@ class FASController:
 
 def _call(ctrl: FASController, state: Array, t: Array) -> Array:
     ref = reference_derivatives(ctrl.reference, t.astype(state.dtype)).astype(state.dtype)
-    return ctrl.step((), state, t, ref).u
+    return cast(Array, ctrl.step((), state, t, ref).u)  # ``step`` stacks (u1, u2)
 
 
 _call_jit = jax.jit(_call)

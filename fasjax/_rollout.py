@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Callable
-from typing import Any, NamedTuple
+from typing import Any, NamedTuple, TypeAlias, overload
 
 import jax
 import jax.numpy as jnp
@@ -53,6 +53,9 @@ from ._reference import reference_derivatives
 #: forward in one process with two devices, rows 2x faster in the structured adjoint.
 Rows = tuple[Array, ...]
 State = Array | Rows
+#: the commanded or applied inputs: stacked (2,), or the pair (u1, u2) that a controller's
+#: ``reverse_step`` may return
+Inputs: TypeAlias = "Array | tuple[Array, Array]"
 
 #: longest chunk of steps checkpointed together (reverse mode stores one carry per chunk)
 MAX_CHUNK = 32
@@ -167,16 +170,16 @@ def chunk_length(opts: Options) -> int:
 
 
 class _Instant(NamedTuple):
-    u_raw: Array
-    u_app: Array
+    u_raw: Inputs
+    u_app: Inputs
     sdot: State
     cdot: Any
     valid: Array
 
 
 class _Hold(NamedTuple):
-    u_raw: Array
-    u_app: Array
+    u_raw: Inputs
+    u_app: Inputs
     valid: Array
 
 
@@ -192,19 +195,24 @@ def _tree_axpy(a: Array, x: Any, y: Any) -> Any:
     return jax.tree_util.tree_map(lambda xi, yi: yi + a * xi, x, y)
 
 
-def _applied(shared: Shared, u: Array | tuple[Array, Array], opts: Options
-             ) -> Array | tuple[Array, Array]:
+@overload
+def _applied(shared: Shared, u: Array, opts: Options) -> Array: ...
+@overload
+def _applied(shared: Shared, u: tuple[Array, Array], opts: Options) -> tuple[Array, Array]: ...
+
+
+def _applied(shared: Shared, u: Inputs, opts: Options) -> Inputs:
     """The applied inputs: the commanded ones (an array (2,) or the pair (u1, u2)), clipped
     to +-u_max where ``opts.saturate``."""
     if not opts.saturate:
         return u
     if isinstance(u, tuple):
-        return tuple(jnp.clip(v, -shared.u_max, shared.u_max) for v in u)
+        return (jnp.clip(u[0], -shared.u_max, shared.u_max),
+                jnp.clip(u[1], -shared.u_max, shared.u_max))
     return jnp.clip(u, -shared.u_max, shared.u_max)
 
 
-def _plant(shared: Shared, scen: Scenario, s: State, u_app: Array | tuple[Array, Array],
-           t: Array) -> State:
+def _plant(shared: Shared, scen: Scenario, s: State, u_app: Inputs, t: Array) -> State:
     """Closed-loop plant: commanded inputs -> rotor thrusts (nominal model) -> eq. (1), with
     the thrusts' sum and difference passed as the nominal model allocates them (m u1, J u2);
     the derivative comes as the state does, stacked or as rows."""
@@ -228,7 +236,7 @@ def _measure(scen: Scenario, s: Array, t: Array) -> Array:
 
 def _control(shared: Shared, scen: Scenario, s: State, c: Any, t: Array, ref: Array,
              opts: Options, rows: bool = False, reverse: bool = False
-             ) -> tuple[ControlOutput, Array]:
+             ) -> tuple[ControlOutput, Inputs]:
     """The controller's inputs at state ``s``. ``rows``: hand the controller the state's six
     rows themselves, not stacked, where it declares ``takes_rows`` and the state is measured
     exactly (``adjoint="stages"``: its backward pass then has no padded copies). ``reverse``:
@@ -322,9 +330,10 @@ def _rk4_continuous(shared: Shared, scen: Scenario, s: State, c: Any, inst: _Ins
         ks.append(_continuous_field(shared, scen, point[0], point[1], t + _RK4_TIME[i] * h,
                                     ref_table[2 * k + _RK4_REF[i]], opts, rows))
     s_new, c_new = rk4_update((s, c), [(ki.sdot, ki.cdot) for ki in ks], h)
-    finite = jnp.all(jnp.isfinite(ks[1].u_raw))
+    # stages 2-4 call ``step``, whose inputs come stacked (``_stacked`` passes them through)
+    finite = jnp.all(jnp.isfinite(_stacked(ks[1].u_raw)))
     for ki in ks[2:]:
-        finite = finite & jnp.all(jnp.isfinite(ki.u_raw))
+        finite = finite & jnp.all(jnp.isfinite(_stacked(ki.u_raw)))
     return s_new, c_new, finite
 
 
@@ -612,7 +621,6 @@ def _stages_rollout(shared: Shared, scen: Scenario, ref_table: Array, opts: Opti
     """The chunk scan for ``adjoint="stages"`` (batch-last block), the step cut into the
     pieces that ``fasjax._adjoint`` differentiates."""
     dtype = scen.x0.dtype
-    batched = dict(in_axes=-1, out_axes=-1)
 
     def folded(sh: Shared, tbl: Array, acc: dict, rec: dict, k: Array) -> dict:
         return fold(acc, jax.tree_util.tree_map(lambda x: x[None], rec), k[None], sh, tbl)
@@ -630,7 +638,7 @@ def _stages_rollout(shared: Shared, scen: Scenario, ref_table: Array, opts: Opti
             new = _advance(sh, c1, inst.valid & finite, c1.hold, s_new, c_new, t, opts)
             return new, rec
 
-        new, rec = jax.vmap(one, **batched)(sc, carry)
+        new, rec = jax.vmap(one, in_axes=-1, out_axes=-1)(sc, carry)  # batch-last
         return new, folded(sh, tbl, acc, rec, k)
 
     def glue(args: tuple, state: tuple, inst: _Instant, new: tuple, alive: Array,
@@ -644,7 +652,7 @@ def _stages_rollout(shared: Shared, scen: Scenario, ref_table: Array, opts: Opti
             return _advance(sh, c1, inst1.valid, c1.hold, new1[0], new1[1], t, opts,
                             alive=al), rec
 
-        nc, rec = jax.vmap(one, **batched)(sc, carry, inst, new, alive)
+        nc, rec = jax.vmap(one, in_axes=-1, out_axes=-1)(sc, carry, inst, new, alive)
         return nc, folded(sh, tbl, acc, rec, k)
 
     def instant(args: tuple, state: tuple, k: Array) -> _Instant:
@@ -654,7 +662,7 @@ def _stages_rollout(shared: Shared, scen: Scenario, ref_table: Array, opts: Opti
             return _continuous_field(sh, sc1, c1.s, c1.c, _time(k, sh), tbl[2 * k], opts,
                                      rows=True)
 
-        return jax.vmap(one, **batched)(sc, state[0])
+        return jax.vmap(one, in_axes=-1, out_axes=-1)(sc, state[0])
 
     def stage(args: tuple, point: tuple, i: Array, k: Array) -> tuple:
         """One trajectory (``args``' scenario and ``point`` without the batch axis)."""
