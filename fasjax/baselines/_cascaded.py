@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Any
+from typing import Any, cast
 
 import jax.numpy as jnp
 import numpy as np
@@ -192,7 +192,8 @@ class CascadedController:
         return np.zeros(2) if self.integral else ()
 
     def step(self, cstate: Any, y: Array, t: Array, ref: Array) -> ControlOutput:
-        """Inputs (u1 m/s^2, u2 rad/s^2) and the integrators' rates (m) at state ``y``."""
+        """Inputs (u1 m/s^2, u2 rad/s^2), stacked (2,), and the integrators' rates (m), (2,)
+        or ``()``, at state ``y`` (6,), time ``t`` and reference ``ref`` (2, 5)."""
         x, z, th, xd, zd, thd = (y[i] for i in range(6))
         xr, zr = ref[0], ref[1]
         g = self.gravity
@@ -258,10 +259,12 @@ def cascaded_controller(cfg: Config, gains: CascadedGains | None = None, *,
         raise TypeError(f"give either gains or design options, not both: {design_options}")
     if not isinstance(gains, CascadedGains):
         raise TypeError(f"gains must be a CascadedGains, got {type(gains).__name__}")
+    # NumPy leaves, typed as the JAX arrays they are inside the traced law
     ctrl = CascadedController(
-        kx=np.array([gains.kp_x, gains.kd_x, gains.ki_x]),
-        kz=np.array([gains.kp_z, gains.kd_z, gains.ki_z]),
-        kt=np.array([gains.kp_theta, gains.kd_theta]), gravity=np.asarray(cfg.gravity),
+        kx=cast(Array, np.array([gains.kp_x, gains.kd_x, gains.ki_x])),
+        kz=cast(Array, np.array([gains.kp_z, gains.kd_z, gains.ki_z])),
+        kt=cast(Array, np.array([gains.kp_theta, gains.kd_theta])),
+        gravity=cast(Array, np.asarray(cfg.gravity)),
         reference=cfg.reference, integral=gains.integral, thrust=gains.thrust,
         feedforward=gains.feedforward, cos_min=math.cos(cfg.theta_limit), a_min=cfg.r1_min)
     if check:

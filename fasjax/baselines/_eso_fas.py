@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Any, NamedTuple
+from typing import Any, NamedTuple, cast
 
 import jax.numpy as jnp
 import numpy as np
@@ -151,10 +151,13 @@ class EsoFasController:
         return EsoState(x=x, z=jnp.stack([y0[4], zero]), chain=chain)
 
     def hover_state(self) -> EsoState:
-        """Observer states at hover on a zero reference (u1 = R1 = g)."""
+        """Observer states at hover on a zero reference (u1 = R1 = g), as NumPy arrays
+        (typed as the JAX arrays they become once traced): x (4,), z (2,), chain (3,) or
+        (0,)."""
         chain = np.zeros(0) if self.derivatives == "model" else \
             np.array([float(self.gravity), 0.0, 0.0])
-        return EsoState(x=np.zeros(4), z=np.zeros(2), chain=chain)
+        return EsoState(x=cast(Array, np.zeros(4)), z=cast(Array, np.zeros(2)),
+                        chain=cast(Array, chain))
 
     def estimates(self, cstate: EsoState) -> dict[str, Array]:
         """The observers' estimates by name (SI units)."""
@@ -167,7 +170,8 @@ class EsoFasController:
         return out
 
     def step(self, cstate: EsoState, y: Array, t: Array, ref: Array) -> ControlOutput:
-        """Inputs (u1 m/s^2, u2 rad/s^2) and the observers' rates at measured state ``y``."""
+        """Inputs (u1 m/s^2, u2 rad/s^2), stacked (2,), and the observers' rates at measured
+        state ``y`` (6,), time ``t`` and reference ``ref`` (2, 5)."""
         x, z, th, xd, zd, thd = (y[i] for i in range(6))
         xr, zr = ref[0], ref[1]
         g = self.gravity
@@ -238,11 +242,13 @@ def eso_fas_controller(cfg: Config, params: EsoFasParams | None = None, *,
     if gains is None:
         gains = design(cfg.replace(robust=params.use_compensator))
     Kx, Kz = (gains.x.K, gains.z.K) if params.use_compensator else (gains.x.A, gains.z.A)
+    # NumPy leaves, typed as the JAX arrays they are inside the traced law
     ctrl = EsoFasController(
-        Kx=np.asarray(Kx, float), Kz=np.asarray(Kz, float), gravity=np.asarray(cfg.gravity),
-        reference=cfg.reference, l_x=bandwidth_gains(params.bandwidth, 4),
-        l_z=bandwidth_gains(params.bandwidth, 2),
-        l_chain=bandwidth_gains(params.derivative_bandwidth, 3),
+        Kx=cast(Array, np.asarray(Kx, float)), Kz=cast(Array, np.asarray(Kz, float)),
+        gravity=cast(Array, np.asarray(cfg.gravity)), reference=cfg.reference,
+        l_x=cast(Array, bandwidth_gains(params.bandwidth, 4)),
+        l_z=cast(Array, bandwidth_gains(params.bandwidth, 2)),
+        l_chain=cast(Array, bandwidth_gains(params.derivative_bandwidth, 3)),
         derivatives=params.derivatives, estimate_disturbance=params.estimate_disturbance,
         cos_min=math.cos(cfg.theta_limit), r1_min=cfg.r1_min)
     if check:
