@@ -13,10 +13,11 @@ i.e. ``e^T P e <= 2 eps/mu`` (the paper prints ``eps/mu``).
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from typing import NamedTuple, cast
 
 import jax.numpy as jnp
 from jax import Array
+from jax.typing import ArrayLike
 
 #: every metric the rollout reports, with its meaning and unit
 METRIC_DOCS: dict[str, str] = {
@@ -79,7 +80,8 @@ class Certificate(NamedTuple):
 
 
 def lyapunov_value(P: Array, e: Array) -> Array:
-    """V = e^T P e / 2, eqs. (31)-(32); ``e`` has the error coordinates on its first axis.
+    """V = e^T P e / 2, eqs. (31)-(32), of shape ``e.shape[1:]``: ``P`` is (n, n) and ``e``
+    (n, ...) has the error coordinates on its first axis.
 
     Written as an explicit sum (n <= 4) so that, batched, it fuses with its neighbours
     instead of becoming a separate matrix product.
@@ -93,10 +95,16 @@ def lyapunov_value(P: Array, e: Array) -> Array:
     return 0.5 * total
 
 
-def theorem1_envelope(V0: Array, t: Array, mu: Array, epsilon: Array) -> Array:
-    """The comparison bound of eq. (34): V0 e^{-mu t} + (eps/mu)(1 - e^{-mu t})."""
-    decay = jnp.exp(-mu * t)
-    return V0 * decay + (epsilon / mu) * (1.0 - decay)
+def theorem1_envelope(V0: ArrayLike, t: ArrayLike, mu: ArrayLike, epsilon: ArrayLike) -> Array:
+    """The comparison bound of eq. (34): V0 e^{-mu t} + (eps/mu)(1 - e^{-mu t}), of the
+    broadcast shape of the arguments (e.g. ``t`` of shape (L,), the others scalars).
+
+    JAX arrays, NumPy arrays or Python numbers; the result is a JAX array.
+    """
+    # the casts only type the operands: NumPy's stubs call ``-np.bool_`` an error and a
+    # NumPy operand times a JAX array an ndarray, where JAX's ``__array_priority__`` wins
+    decay = jnp.exp(-cast(Array, mu) * cast(Array, t))
+    return cast(Array, V0 * decay + (epsilon / mu) * (1.0 - decay))
 
 
 class Chunk(NamedTuple):
@@ -131,7 +139,7 @@ ACCUMULATORS: tuple[str, ...] = (
 
 
 def init_accumulators(dtype: jnp.dtype) -> dict[str, Array]:
-    """Zeroed accumulators for one trajectory."""
+    """Zeroed accumulators for one trajectory (scalars)."""
     acc = {k: jnp.zeros((), dtype) for k in ACCUMULATORS}
     acc["min_thrust"] = jnp.full((), jnp.inf, dtype)
     return acc
@@ -139,7 +147,7 @@ def init_accumulators(dtype: jnp.dtype) -> dict[str, Array]:
 
 def accumulate(acc: dict[str, Array], ch: Chunk, u_max: Array, cert: Certificate,
                diagnostics: str) -> dict[str, Array]:
-    """Fold a chunk of samples into the accumulators.
+    """Fold a chunk of samples into the accumulators (scalars); ``u_max`` is (2,).
 
     The first chunk starts at t = 0 and sets V(0) for the envelope of eq. (34), computed by
     the same operations as every later V, so that the ratio at t = 0 is exactly 1.
@@ -207,7 +215,8 @@ def accumulate(acc: dict[str, Array], ch: Chunk, u_max: Array, cert: Certificate
 
 def finalize(acc: dict[str, Array], failed: Array, t_fail: Array,
              diagnostics: str) -> dict[str, Array]:
-    """Turn accumulators into the metrics of :data:`METRIC_DOCS` (those the level computes)."""
+    """Turn accumulators into the metrics of :data:`METRIC_DOCS` (those the level computes),
+    scalars like ``failed`` and ``t_fail``."""
     one = jnp.ones((), acc["n"].dtype)
     n = jnp.maximum(acc["n"], one)
     nt = jnp.maximum(acc["n_tail"], one)

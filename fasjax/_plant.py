@@ -7,7 +7,7 @@ Inputs ``u1 = (f1 + f2)/m`` (normalised thrust, m/s^2) and ``u2 = (f2 - f1)/J``
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, cast
 
 import jax.numpy as jnp
 from jax import Array
@@ -38,7 +38,8 @@ class PlantParams:
 
 
 def thrusts_from_inputs(u: Array, mass: ArrayLike, inertia: ArrayLike) -> tuple[Array, Array]:
-    """Rotor thrusts (f1, f2) in N for normalised inputs u = (u1, u2).
+    """Rotor thrusts (f1, f2) in N, each of shape ``u.shape[:-1]``, for normalised inputs
+    u = (u1, u2) of shape (..., 2).
 
     Inverts the definitions below eq. (1): ``f1 = (m u1 - J u2)/2``, ``f2 = (m u1 + J u2)/2``.
     """
@@ -48,14 +49,16 @@ def thrusts_from_inputs(u: Array, mass: ArrayLike, inertia: ArrayLike) -> tuple[
 def thrusts_from_u1_u2(u1: Array, u2: Array, mass: ArrayLike,
                        inertia: ArrayLike) -> tuple[Array, Array]:
     """:func:`thrusts_from_inputs` on the two inputs as separate arrays (N)."""
-    thrust = mass * u1
-    torque = inertia * u2
+    # NumPy's stubs type a NumPy scalar times a JAX array as an ndarray; it is a JAX array
+    thrust = cast(Array, mass * u1)
+    torque = cast(Array, inertia * u2)
     return 0.5 * (thrust - torque), 0.5 * (thrust + torque)
 
 
 def inputs_from_thrusts(f1: ArrayLike, f2: ArrayLike, mass: ArrayLike,
                         inertia: ArrayLike) -> Array:
-    """Normalised inputs (u1, u2) for rotor thrusts f1, f2 in N (definitions below eq. 1)."""
+    """Normalised inputs (u1, u2), shape ``f1.shape + (2,)``, for rotor thrusts f1, f2 in N
+    (definitions below eq. 1)."""
     f1 = jnp.asarray(f1)
     f2 = jnp.asarray(f2)
     return jnp.stack([(f1 + f2) / mass, (f2 - f1) / inertia], axis=-1)
@@ -63,7 +66,8 @@ def inputs_from_thrusts(f1: ArrayLike, f2: ArrayLike, mass: ArrayLike,
 
 def plant_rhs_thrusts(state: Array, f1: Array, f2: Array, d: Array,
                       plant: PlantParams) -> Array:
-    """Time derivative of the state under rotor thrusts f1, f2 (N): equation (1).
+    """Time derivative (6,) of the state (6,) under rotor thrusts f1, f2 (N) and disturbance
+    ``d`` (3,): equation (1).
 
     ``xddot = (f1+f2)/m sin(theta) + d1``, ``zddot = (f1+f2)/m cos(theta) - g + d2``,
     ``thetaddot = (f2-f1)/J + d3``. ``plant`` holds the *true* mass, inertia and gravity.
@@ -102,7 +106,8 @@ def plant_rows_collective(state: Any, thrust: Array, torque: Array, d: Array,
 
 
 def plant_rhs(state: Array, u: Array, d: Array, gravity: ArrayLike) -> Array:
-    """Time derivative of the state under normalised inputs u = (u1, u2): equation (2)."""
+    """Time derivative (6,) of the state (6,) under normalised inputs u = (u1, u2) and
+    disturbance ``d`` (3,): equation (2)."""
     sin_t, cos_t = sincos(state[2])
     return jnp.stack([
         state[3],

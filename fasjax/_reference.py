@@ -23,7 +23,8 @@ REFERENCE_ORDER = 4
 
 def reference_derivatives(reference: Callable[[Array], Array], t: ArrayLike,
                           order: int = REFERENCE_ORDER) -> Array:
-    """Array of shape (2, order+1): row 0 is x* and its derivatives, row 1 is z*.
+    """Array of shape (2, order+1) at the scalar time ``t`` (s): row 0 is x* and its
+    derivatives, row 1 is z*.
 
     Column k holds the k-th time derivative (m/s^k).
     """
@@ -58,8 +59,8 @@ class Setpoint:
     """A move from ``start`` to ``end`` (each (x, z) in m) beginning at ``t_start`` (s) and
     lasting ``duration`` (s), along a C^4 smoothstep; constant before and after."""
 
-    start: ArrayLike = (0.0, 0.0)
-    end: ArrayLike = (1.0, 1.0)
+    start: ArrayLike | tuple[float, float] = (0.0, 0.0)
+    end: ArrayLike | tuple[float, float] = (1.0, 1.0)
     t_start: ArrayLike = 1.0
     duration: ArrayLike = 3.0
 
@@ -78,7 +79,7 @@ class FigureEight:
     amplitude_x: ArrayLike = 1.0
     amplitude_z: ArrayLike = 0.5
     frequency: ArrayLike = 0.5
-    center: ArrayLike = (0.0, 0.0)
+    center: ArrayLike | tuple[float, float] = (0.0, 0.0)
 
     def __call__(self, t: Array) -> Array:
         wt = self.frequency * t
