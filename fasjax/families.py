@@ -122,9 +122,10 @@ def sample_biases(key: Array, n: int, size: Range = (-0.02, 0.02)) -> Bias:
     return Bias(value=_uniform(key, n, lo, hi))
 
 
-def perturb_states(key: Array, n: int, base: Sequence[float], scale: Sequence[float],
-                   theta_limit: float = 1.5) -> np.ndarray:
-    """Initial states ``base + scale * N(0, 1)`` (n, 6); theta is clipped to 0.95 theta_limit."""
+def perturb_states(key: Array, n: int, base: Sequence[float] | np.ndarray,
+                   scale: Sequence[float] | np.ndarray, theta_limit: float = 1.5) -> np.ndarray:
+    """Initial states ``base + scale * N(0, 1)`` (n, 6) from ``base`` (6,) and ``scale`` (6,)
+    or a scalar; theta is clipped to 0.95 theta_limit."""
     n = _count(n)
     base_a = np.asarray(base, dtype=float)
     scale_a = np.broadcast_to(np.asarray(scale, dtype=float), (6,))

@@ -16,6 +16,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 from jax.scipy.linalg import expm
+from jax.typing import ArrayLike
 
 from .._config import (
     STATED_X_POLES,
@@ -98,8 +99,8 @@ def audit_gains(s: AuditSettings) -> dict[str, Any]:
                       A_x=stated.x.A.tolist(), A_z=stated.z.A.tolist()),
         printed_poles_design=dict(A_x=printed.x.A.tolist(), A_z=printed.z.A.tolist()),
         max_abs_diff_printed=float(max(
-            np.max(np.abs(printed.x.A - PAPER_PRINTED_GAINS["A_x"])),
-            np.max(np.abs(printed.z.A - PAPER_PRINTED_GAINS["A_z"])))),
+            np.max(np.abs(np.asarray(printed.x.A) - np.asarray(PAPER_PRINTED_GAINS["A_x"]))),
+            np.max(np.abs(np.asarray(printed.z.A) - np.asarray(PAPER_PRINTED_GAINS["A_z"]))))),
         ratio_stated_over_printed=dict(
             A_x=(stated.x.A / np.asarray(PAPER_PRINTED_GAINS["A_x"])).tolist(),
             A_z=(stated.z.A / np.asarray(PAPER_PRINTED_GAINS["A_z"])).tolist()),
@@ -121,7 +122,7 @@ def _true_initial_error(cfg: Config, x0: np.ndarray) -> tuple[np.ndarray, np.nda
     return ex, ez
 
 
-def _linear_prediction(K: np.ndarray, e0: np.ndarray, time: np.ndarray) -> np.ndarray:
+def _linear_prediction(K: ArrayLike, e0: ArrayLike, time: ArrayLike) -> np.ndarray:
     """First entry of expm(Phi(K) t) e0: the designed linear error dynamics, at ``time``."""
     Phi = jnp.asarray(companion(jnp.asarray(K)))
     traj = jax.jit(jax.vmap(lambda t: expm(Phi * t) @ jnp.asarray(e0)))(jnp.asarray(time))
@@ -241,7 +242,8 @@ def audit_p_mu(s: AuditSettings, nominal: dict[str, Any]) -> dict[str, Any]:
             for frac in MU_FRACTIONS:
                 mu = float(f"{frac * limit:.6g}")
                 cfg = paper_setup(gains, p_method=p_method, mu=mu)
-                row = dict(gains=gains, p_method=p_method, mu=mu, **_spectrum(cfg, s.dt))
+                row: dict[str, Any] = dict(gains=gains, p_method=p_method, mu=mu,
+                                           **_spectrum(cfg, s.dt))
                 if gains == "printed" and p_method == "lyapunov":
                     m = _batch(cfg, s)
                     nom = nominal["printed/nominal"]
