@@ -54,7 +54,7 @@ RK4_NEXT = (0.5, 0.5, 1.0, 0.0)
 
 def rk4_update(x: Any, slopes: Any, h: Array) -> Any:
     """RK4's result ``x + h (k1 + 2 k2 + 2 k3 + k4) / 6`` for the four stage slopes
-    ``slopes`` (each a pytree like ``x``)."""
+    ``slopes`` (each a pytree like ``x``, leaf shapes alike); ``h`` the scalar step (s)."""
     return jax.tree_util.tree_map(
         lambda xi, d1, d2, d3, d4: xi + (h / 6.0) * (d1 + 2.0 * (d2 + d3) + d4), x, *slopes)
 

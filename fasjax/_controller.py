@@ -6,7 +6,8 @@ model (d = 0) to compute the higher derivatives it needs, so no observer is invo
 effective feedback rows (the compensator's part dropped when it is off, see ``_gains``).
 
 Reference array layout: ``ref`` has shape (2, 5); ``ref[0, k]`` is the k-th derivative of x*,
-``ref[1, k]`` that of z* (m/s^k).
+``ref[1, k]`` that of z* (m/s^k). The one-equation functions are elementwise: their signals
+are scalars, or arrays of one common (batch) shape, and so are their results.
 """
 
 from __future__ import annotations
@@ -411,19 +412,22 @@ class FASController:
         return ControlOutput((u1, u2), (), valid)
 
     def step(self, cstate: tuple, y: Array, t: Array, ref: Array) -> ControlOutput:
-        """Inputs (u1, u2) for measured state ``y`` at time ``t`` (s) and reference ``ref``."""
+        """Inputs (u1, u2), stacked (2,), for measured state ``y`` (6,) at time ``t`` (s) and
+        reference ``ref`` (2, 5)."""
         terms = fas_law(y, ref, self.Kx, self.Kz, self.gravity, eq19=self.eq19,
                         cos_min=self.cos_min, r1_min=self.r1_min)
         return ControlOutput(jnp.stack([terms.u1, terms.u2]), (), terms.valid)
 
     def terms(self, y: Array, t: Array) -> FASTerms:
-        """All intermediate signals (R1, R1', R1'', u1, u1', v, u2) at state ``y``, time ``t``."""
+        """All intermediate signals (R1, R1', R1'', u1, u1', v, u2), scalars, at state ``y``
+    (6,) and time ``t`` (s)."""
         ref = reference_derivatives(self.reference, t).astype(jnp.result_type(y))
         return fas_law(jnp.asarray(y), ref, self.Kx, self.Kz, self.gravity, eq19=self.eq19,
                        cos_min=self.cos_min, r1_min=self.r1_min)
 
     def __call__(self, state: Any, t: Any) -> Any:
-        """Stand-alone control law ``(state[6], t) -> [u1, u2]``.
+        """Stand-alone control law ``(state[6], t) -> [u1, u2]`` (shape (2,); batched under
+        ``vmap``).
 
         Works under ``jit``/``vmap``/``grad``; given NumPy input it returns a NumPy array.
         """

@@ -24,7 +24,9 @@ from ._pytree import pytree_dataclass
 class Disturbance(Protocol):
     """A time-varying disturbance: ``d(t)`` returns ``(d1, d2, d3)``."""
 
-    def __call__(self, t: Array) -> Array: ...
+    def __call__(self, t: Array) -> Array:
+        """``(d1, d2, d3)``, shape (3,), at the scalar time ``t`` (s)."""
+        ...
 
 
 @pytree_dataclass
@@ -68,7 +70,8 @@ class Bias:
 
 @pytree_dataclass
 class Step:
-    """Per-channel step ``d_i(t) = size_i`` for ``t >= onset_i`` (s), else 0."""
+    """Per-channel step ``d_i(t) = size_i`` for ``t >= onset_i`` (s), else 0; ``onset`` and
+    ``size`` of shape (3,) (or scalars)."""
 
     onset: ArrayLike
     size: ArrayLike
@@ -81,7 +84,8 @@ class Step:
 @pytree_dataclass
 class Gust:
     """Per-channel "1 - cos" gust: ``d_i = size_i/2 (1 - cos(2 pi (t - onset_i)/duration_i))``
-    for ``onset_i <= t <= onset_i + duration_i`` (s), else 0. It peaks at ``size_i``."""
+    for ``onset_i <= t <= onset_i + duration_i`` (s), else 0. It peaks at ``size_i``.
+    ``onset``, ``duration`` and ``size`` of shape (3,) (or scalars)."""
 
     onset: ArrayLike
     duration: ArrayLike

@@ -85,7 +85,7 @@ def _sincos_jvp(primals: tuple[Array], tangents: tuple[Array]) -> tuple[tuple, t
 
 
 def sincos(x: ArrayLike) -> tuple[Array, Array]:
-    """(sin x, cos x) for real x (radians)."""
+    """(sin x, cos x) for real x (radians), each of the shape of ``x``."""
     return _sincos(jnp.asarray(x))
 
 

@@ -43,13 +43,15 @@ class PaperReference:
     frequency: ArrayLike = 1.0
 
     def __call__(self, t: Array) -> Array:
+        """``[x*, z*]`` (2,) in m at the scalar time ``t`` (s)."""
         wt = self.frequency * t
         return jnp.stack([self.amplitude_x * jnp.sin(wt), self.amplitude_z * jnp.cos(wt)])
 
 
 def smoothstep_c4(tau: Array) -> Array:
     """Degree-9 polynomial going 0 -> 1 on [0, 1] whose first four derivatives vanish at
-    both ends (so a setpoint change built from it is C^4); clamped outside [0, 1]."""
+    both ends (so a setpoint change built from it is C^4); clamped outside [0, 1].
+    Elementwise: the result has the shape of ``tau``."""
     s = jnp.clip(tau, 0.0, 1.0)
     return s**5 * (126.0 + s * (-420.0 + s * (540.0 + s * (-315.0 + s * 70.0))))
 
@@ -65,6 +67,7 @@ class Setpoint:
     duration: ArrayLike = 3.0
 
     def __call__(self, t: Array) -> Array:
+        """``[x*, z*]`` (2,) in m at the scalar time ``t`` (s)."""
         start = jnp.asarray(self.start)
         end = jnp.asarray(self.end)
         blend = smoothstep_c4((t - self.t_start) / self.duration)
@@ -82,6 +85,7 @@ class FigureEight:
     center: ArrayLike | tuple[float, float] = (0.0, 0.0)
 
     def __call__(self, t: Array) -> Array:
+        """``[x*, z*]`` (2,) in m at the scalar time ``t`` (s)."""
         wt = self.frequency * t
         c = jnp.asarray(self.center)
         return jnp.stack([c[0] + self.amplitude_x * jnp.sin(wt),
@@ -99,4 +103,5 @@ class CallableReference:
     fn: Any = static()
 
     def __call__(self, t: Array) -> Array:
+        """``fn(t)``: ``[x*, z*]`` (2,) in m at the scalar time ``t`` (s)."""
         return jnp.asarray(self.fn(t))

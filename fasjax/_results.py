@@ -101,7 +101,9 @@ class SimulationResult:
 
 def make_signals(time: np.ndarray, traj: dict[str, np.ndarray], reference: np.ndarray,
                  mass: float, inertia: float) -> dict[str, np.ndarray]:
-    """Named signals from the saved arrays of one trajectory."""
+    """Named signals, each of shape (N,), from the saved arrays of one trajectory: ``time``
+    (N,), ``traj["states"]`` (N, 6), ``traj["inputs"]`` and ``traj["inputs_raw"]`` (N, 2)
+    and optionally V_x, V_z, psi_x, psi_z, phi_x (N,); ``reference`` (N, 2)."""
     sig: dict[str, np.ndarray] = {}
     for i, name in enumerate(STATE_NAMES):
         sig[name] = traj["states"][:, i]

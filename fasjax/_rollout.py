@@ -694,7 +694,8 @@ def _stages_rollout(shared: Shared, scen: Scenario, ref_table: Array, opts: Opti
 
 
 def reference_table(reference: Any, dt: Array, n_steps: int, dtype: Any) -> Array:
-    """Reference derivatives at every RK4 stage time j dt/2, j = 0..2 n_steps: (2n+1, 2, 5)."""
+    """Reference derivatives at every RK4 stage time j dt/2, j = 0..2 n_steps: shape
+    (2 n_steps + 1, 2, 5)."""
     times = jnp.arange(2 * n_steps + 1, dtype=dtype) * (0.5 * dt)
     return jax.vmap(lambda t: reference_derivatives(reference, t))(times).astype(dtype)
 

@@ -28,6 +28,8 @@ class SensorNoise:
     period: ArrayLike
 
     def measure(self, state: Array, t: Array) -> Array:
+        """The measured state (6,): the true ``state`` (6,) plus this sample period's noise
+        at the scalar time ``t`` (s)."""
         k = jnp.floor(t / self.period + 1e-3).astype(jnp.uint32)
         noise = jax.random.normal(jax.random.fold_in(jnp.asarray(self.key), k), (6,),
                                   dtype=state.dtype)

@@ -60,7 +60,7 @@ def sample_sinusoids(key: Array, n: int, amplitude: Range = (0.0, 0.05),
                      frequency: Range = (0.5, 2 * math.pi), phase: Range = (0.0, 2 * math.pi),
                      bias: Range = (0.0, 0.0)) -> Sinusoid:
     """Per-channel sinusoids: amplitude (m/s^2, m/s^2, rad/s^2), frequency (rad/s), phase
-    (rad), bias; each drawn uniformly in its range."""
+    (rad), bias; each drawn uniformly in its range, shape (n, 3)."""
     n = _count(n)
     lo_a, hi_a = _range("amplitude", amplitude, nonnegative=True)
     lo_f, hi_f = _range("frequency", frequency, positive=True)
@@ -74,7 +74,7 @@ def sample_sinusoids(key: Array, n: int, amplitude: Range = (0.0, 0.05),
 
 def sample_steps(key: Array, n: int, onset: Range = (0.0, 10.0),
                  size: Range = (-0.05, 0.05)) -> Step:
-    """Per-channel steps with onset (s) and size drawn uniformly."""
+    """Per-channel steps with onset (s) and size drawn uniformly, each of shape (n, 3)."""
     n = _count(n)
     lo_o, hi_o = _range("onset", onset, nonnegative=True)
     lo_s, hi_s = _range("size", size)
@@ -84,7 +84,8 @@ def sample_steps(key: Array, n: int, onset: Range = (0.0, 10.0),
 
 def sample_gusts(key: Array, n: int, onset: Range = (0.0, 10.0), duration: Range = (0.5, 3.0),
                  size: Range = (-0.1, 0.1)) -> Gust:
-    """Per-channel 1 - cos gusts with onset (s), duration (s) and peak size drawn uniformly."""
+    """Per-channel 1 - cos gusts with onset (s), duration (s) and peak size drawn uniformly,
+    each of shape (n, 3)."""
     n = _count(n)
     lo_o, hi_o = _range("onset", onset, nonnegative=True)
     lo_d, hi_d = _range("duration", duration, positive=True)
@@ -98,7 +99,8 @@ def sample_band_limited(key: Array, n: int, rms: Sequence[float] | float = 0.02,
                         cutoff: float = 2 * math.pi, components: int = 8) -> BandLimited:
     """Band-limited random disturbances: ``components`` sinusoids per channel with
     frequencies uniform in (0, cutoff] rad/s, uniform phases, and equal amplitudes
-    ``rms * sqrt(2 / components)``, so that each channel's RMS is ``rms``."""
+    ``rms * sqrt(2 / components)``, so that each channel's RMS is ``rms`` (a scalar or (3,)).
+    Amplitudes, frequencies and phases have shape (n, 3, components)."""
     n = _count(n)
     rms_a = np.broadcast_to(np.asarray(rms, dtype=float), (3,))
     if np.any(rms_a < 0) or not np.all(np.isfinite(rms_a)):
@@ -116,7 +118,7 @@ def sample_band_limited(key: Array, n: int, rms: Sequence[float] | float = 0.02,
 
 
 def sample_biases(key: Array, n: int, size: Range = (-0.02, 0.02)) -> Bias:
-    """Constant per-channel biases drawn uniformly."""
+    """Constant per-channel biases drawn uniformly, shape (n, 3)."""
     n = _count(n)
     lo, hi = _range("size", size)
     return Bias(value=_uniform(key, n, lo, hi))
@@ -142,7 +144,8 @@ def perturb_states(key: Array, n: int, base: Sequence[float] | np.ndarray,
 def sample_plants(key: Array, n: int, mass: Sequence[float] = (1.0, 1.0),
                   inertia: Sequence[float] = (0.01, 0.01),
                   gravity: Sequence[float] = (9.8, 9.8)) -> PlantParams:
-    """True vehicle parameters drawn uniformly (kg, kg m^2, m/s^2) for model mismatch."""
+    """True vehicle parameters drawn uniformly (kg, kg m^2, m/s^2) for model mismatch, each of
+    shape (n,)."""
     n = _count(n)
     out = []
     for i, (name, rng) in enumerate((("mass", mass), ("inertia", inertia),
@@ -154,7 +157,8 @@ def sample_plants(key: Array, n: int, mass: Sequence[float] = (1.0, 1.0),
 
 def sample_sensor_noise(key: Array, n: int, sigma: Sequence[float],
                         period: float) -> SensorNoise:
-    """One independent noise stream per trajectory (see :class:`fasjax.SensorNoise`)."""
+    """One independent noise stream per trajectory (see :class:`fasjax.SensorNoise`): keys
+    (n, 2), ``sigma`` (6,) or a scalar broadcast to (n, 6), ``period`` (s) to (n,)."""
     n = _count(n)
     sig = np.broadcast_to(np.asarray(sigma, dtype=float), (6,))
     if np.any(sig < 0) or not np.all(np.isfinite(sig)):

@@ -93,10 +93,11 @@ class CascadedGains:
 
 
 def dominant_poles(K: Any, m: int) -> np.ndarray:
-    """The ``m`` dominant (largest real part) closed-loop poles of the chain with feedback row
-    ``K`` (roots of ``s^n + K_{n-1} s^{n-1} + ... + K_0``), conjugate pairs kept together: a
-    pair the cut would split is replaced by one real pole at its real part. If the chain has
-    fewer than ``m`` poles, the most dominant real part is repeated."""
+    """The ``m`` dominant (largest real part) closed-loop poles, shape (m,) complex, of the
+    chain with feedback row ``K`` (n,) (roots of ``s^n + K_{n-1} s^{n-1} + ... + K_0``),
+    conjugate pairs kept together: a pair the cut would split is replaced by one real pole at
+    its real part. If the chain has fewer than ``m`` poles, the most dominant real part is
+    repeated."""
     k = np.asarray(K, dtype=float)
     poles = np.roots(np.concatenate([[1.0], k[::-1]])).astype(complex)
     poles = sorted(poles, key=lambda p: (-p.real, abs(p.imag)))
@@ -119,8 +120,9 @@ def dominant_poles(K: Any, m: int) -> np.ndarray:
 
 
 def polynomial_gains(poles: Any) -> np.ndarray:
-    """Coefficients ``(c_0, ..., c_{m-1})`` of ``prod (s - p)`` (lowest order first, monic
-    term dropped): for PD ``(kp, kd)``, for PID ``(ki, kp, kd)``."""
+    """Coefficients ``(c_0, ..., c_{m-1})``, shape (m,), of ``prod (s - p)`` over the m
+    ``poles`` (lowest order first, monic term dropped): for PD ``(kp, kd)``, for PID
+    ``(ki, kp, kd)``."""
     c = np.real(np.poly(np.asarray(poles)))
     return c[1:][::-1].copy()
 
@@ -152,7 +154,8 @@ def design_cascaded(cfg: Config, *, integral: bool = True, inner_factor: float =
 
 def atan2_derivatives(N: Array, D: Array, N1: Array, D1: Array, N2: Array,
                       D2: Array) -> tuple[Array, Array]:
-    """First and second time derivatives of ``atan2(N, D)`` from those of N and D."""
+    """First and second time derivatives of ``atan2(N, D)`` from those of N and D
+    (elementwise: all of one shape)."""
     q = N * N + D * D
     c = D * N1 - N * D1
     first = c / q

@@ -59,7 +59,7 @@ DEFAULT_DERIVATIVE_BANDWIDTH = 200.0
 
 
 def theta_ddot_eq12(v: Array, R2: Array, u1_ddot: Array, R1: Array, sin_t: Array) -> Array:
-    """Eq. (12) solved for the pitch acceleration with u1'' given (rad/s^2).
+    """Eq. (12) solved for the pitch acceleration with u1'' given (rad/s^2), elementwise.
 
     ``x'''' = sin(theta) u1'' + R2 + theta'' u1 cos(theta)`` (d = 0) set to ``v``, with
     ``u1 cos(theta) = R1`` (eq. 6): ``theta'' = (v - R2 - sin(theta) u1'') / R1``. Unlike eq.
@@ -135,8 +135,9 @@ class EsoFasController:
     r1_min: float = static(0.0)
 
     def init(self, y0: Array, t0: Array) -> EsoState:
-        """Velocities from the measurement, x'' and x''' from the nominal model with u1' = 0,
-        zero disturbance estimates, the chain at the law's u1 (or R1) with zero rates."""
+        """Velocities from the measurement ``y0`` (6,), x'' and x''' from the nominal model
+        with u1' = 0, zero disturbance estimates, the chain at the law's u1 (or R1) with zero
+        rates: x (4,), z (2,), chain (3,) or (0,)."""
         dtype = jnp.result_type(y0)
         zr = reference_derivatives(self.reference, jnp.asarray(t0, dtype)).astype(dtype)[1]
         R1 = r1_eq7(self.gravity, zr, (y0[1] - zr[0], y0[4] - zr[1]), self.Kz)
@@ -160,7 +161,7 @@ class EsoFasController:
                         chain=cast(Array, chain))
 
     def estimates(self, cstate: EsoState) -> dict[str, Array]:
-        """The observers' estimates by name (SI units)."""
+        """The observers' estimates by name (SI units), each a scalar per trajectory."""
         out = {"x_ddot": cstate.x[1], "x_dddot": cstate.x[2], "sigma_x": cstate.x[3],
                "sigma_z": cstate.z[1]}
         if self.derivatives != "model":

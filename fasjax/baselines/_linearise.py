@@ -93,7 +93,8 @@ def linearise_at_hover(controller: Any, gravity: float, hover_cstate: Any) -> Ho
 
 
 def sampled_closed_loop(lin: HoverLinearisation, period: float) -> np.ndarray:
-    """The one-period map of the sample-and-hold loop (see the module docstring)."""
+    """The one-period map of the sample-and-hold loop (see the module docstring), shape
+    (6 + n_c, 6 + n_c)."""
     n, m = lin.B.shape
     aug = np.zeros((n + m, n + m))
     aug[:n, :n] = lin.A * period
@@ -111,7 +112,8 @@ def check_hover_stability(what: str, controller: Any, gravity: float, hover_csta
                           control_period: float | None = None,
                           hint: str = "") -> np.ndarray:
     """Raise ValueError unless ``controller``'s closed loop is asymptotically stable on its
-    linearisation about hover; return the continuous-time closed-loop eigenvalues.
+    linearisation about hover; return the continuous-time closed-loop eigenvalues, shape
+    (6 + n_c,) complex (n_c: the size of the controller's state).
 
     The message names the offending eigenvalue. With ``control_period`` the sampled loop is
     checked as well (eigenvalue modulus < 1).

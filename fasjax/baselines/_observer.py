@@ -35,7 +35,8 @@ def check_bandwidth(name: str, value: Any) -> float:
 
 
 def bandwidth_gains(bandwidth: float, order: int) -> np.ndarray:
-    """ESO gains ``l_i = C(order, i) omega^i`` (i = 1..order): every pole at ``-omega``."""
+    """ESO gains ``l_i = C(order, i) omega^i`` (i = 1..order), shape (order,): every pole at
+    ``-omega``."""
     omega = check_bandwidth("bandwidth", bandwidth)
     if not isinstance(order, int) or order < 1:
         raise ValueError(f"order must be a positive integer, got {order!r}")
@@ -43,7 +44,7 @@ def bandwidth_gains(bandwidth: float, order: int) -> np.ndarray:
 
 
 def eso(estimate: Array, measurement: Array, drift: Array | float, gains: Array) -> Array:
-    """Time derivative of an ESO's state (see the module docstring).
+    """Time derivative (n,) of an ESO's state (see the module docstring).
 
     Args:
         estimate: (n,) the estimates ``(y, ..., y^(n-2), sigma)``.

@@ -34,7 +34,8 @@ def style(case: Case, index: int) -> dict[str, Any]:
 
 
 def reference_attitude(case: Case) -> np.ndarray:
-    """theta*(t) (rad) implied by the reference: atan2(x*'', g + z*'') at the sample times."""
+    """theta*(t) (rad) implied by the reference: atan2(x*'', g + z*'') at the N sample times,
+    shape (N,)."""
     with jax.enable_x64(True):
         r = np.asarray(jax.jit(jax.vmap(
             lambda t: reference_derivatives(case.cfg.reference, t)))(
@@ -230,7 +231,8 @@ def save_figures(figures: dict[str, Any], out: str | pathlib.Path, dpi: int) -> 
 
 
 def figure_arrays(cases: Sequence[Case]) -> dict[str, np.ndarray]:
-    """The data behind the figures, per case (``<case>/<signal>``), for ``figure_data.npz``."""
+    """The data behind the figures, per case (``<case>/<signal>``), for ``figure_data.npz``:
+    the saved arrays of each case's result, leading axis the N sample times."""
     out: dict[str, np.ndarray] = {}
     for c in cases:
         r = c.result
