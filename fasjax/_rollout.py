@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Callable
-from typing import Any, NamedTuple, TypeAlias, overload
+from typing import Any, NamedTuple, TypeAlias, cast, overload
 
 import jax
 import jax.numpy as jnp
@@ -330,10 +330,10 @@ def _rk4_continuous(shared: Shared, scen: Scenario, s: State, c: Any, inst: _Ins
         ks.append(_continuous_field(shared, scen, point[0], point[1], t + _RK4_TIME[i] * h,
                                     ref_table[2 * k + _RK4_REF[i]], opts, rows))
     s_new, c_new = rk4_update((s, c), [(ki.sdot, ki.cdot) for ki in ks], h)
-    # stages 2-4 call ``step``, whose inputs come stacked (``_stacked`` passes them through)
-    finite = jnp.all(jnp.isfinite(_stacked(ks[1].u_raw)))
+    # stages 2-4 call ``step``, whose inputs come stacked
+    finite = jnp.all(jnp.isfinite(cast(Array, ks[1].u_raw)))
     for ki in ks[2:]:
-        finite = finite & jnp.all(jnp.isfinite(_stacked(ki.u_raw)))
+        finite = finite & jnp.all(jnp.isfinite(cast(Array, ki.u_raw)))
     return s_new, c_new, finite
 
 
