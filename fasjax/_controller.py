@@ -381,11 +381,11 @@ class FASController:
     Kz: Array
     gravity: Array
     reference: Any
-    eq19: str = static("corrected")
+    eq19: str = static(default="corrected")
     #: ``step`` only indexes ``y[i]``: the rollout may pass the state's six rows unstacked
     takes_rows = True
-    cos_min: float = static(0.0)
-    r1_min: float = static(0.0)
+    cos_min: float = static(default=0.0)
+    r1_min: float = static(default=0.0)
 
     def split_gains(self) -> FASController:
         """The same law with Kx, Kz as tuples of scalars (the law only indexes them):

@@ -177,8 +177,8 @@ class FASGains:
     z: ChannelGains
     mu: Array
     epsilon: Array
-    robust: bool = static(True)
-    p_method: str = static("lyapunov")
+    robust: bool = static(default=True)
+    p_method: str = static(default="lyapunov")
 
     @property
     def bound(self) -> Array:

@@ -24,8 +24,11 @@ else:
 T = TypeVar("T")
 
 
-def static(default: Any = dataclasses.MISSING, **kwargs: Any) -> Any:
-    """A dataclass field that is static metadata of the pytree (hashable, never traced)."""
+def static(*, default: Any = dataclasses.MISSING, **kwargs: Any) -> Any:
+    """A dataclass field that is static metadata of the pytree (hashable, never traced).
+
+    ``default`` is keyword-only: type checkers read a field's default from that keyword.
+    """
     metadata = dict(kwargs.pop("metadata", {}), static=True)
     return dataclasses.field(default=default, metadata=metadata, **kwargs)
 

@@ -180,11 +180,11 @@ class CascadedController:
     kt: Array
     gravity: Array
     reference: Any
-    integral: bool = static(True)
-    thrust: str = static("norm")
-    feedforward: bool = static(True)
-    cos_min: float = static(0.0)
-    a_min: float = static(1e-3)
+    integral: bool = static(default=True)
+    thrust: str = static(default="norm")
+    feedforward: bool = static(default=True)
+    cos_min: float = static(default=0.0)
+    a_min: float = static(default=1e-3)
 
     def init(self, y0: Array, t0: Array) -> Any:
         """Integrals of e_x, e_z start at zero (m s); a PD controller has no state."""

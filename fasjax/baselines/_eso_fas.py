@@ -129,10 +129,10 @@ class EsoFasController:
     l_x: Array
     l_z: Array
     l_chain: Array
-    derivatives: str = static("u1")
-    estimate_disturbance: bool = static(True)
-    cos_min: float = static(0.0)
-    r1_min: float = static(0.0)
+    derivatives: str = static(default="u1")
+    estimate_disturbance: bool = static(default=True)
+    cos_min: float = static(default=0.0)
+    r1_min: float = static(default=0.0)
 
     def init(self, y0: Array, t0: Array) -> EsoState:
         """Velocities from the measurement ``y0`` (6,), x'' and x''' from the nominal model
