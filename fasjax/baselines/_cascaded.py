@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Any
+from typing import Any, cast
 
 import jax.numpy as jnp
 import numpy as np
@@ -93,10 +93,11 @@ class CascadedGains:
 
 
 def dominant_poles(K: Any, m: int) -> np.ndarray:
-    """The ``m`` dominant (largest real part) closed-loop poles of the chain with feedback row
-    ``K`` (roots of ``s^n + K_{n-1} s^{n-1} + ... + K_0``), conjugate pairs kept together: a
-    pair the cut would split is replaced by one real pole at its real part. If the chain has
-    fewer than ``m`` poles, the most dominant real part is repeated."""
+    """The ``m`` dominant (largest real part) closed-loop poles, shape (m,) complex, of the
+    chain with feedback row ``K`` (n,) (roots of ``s^n + K_{n-1} s^{n-1} + ... + K_0``),
+    conjugate pairs kept together: a pair the cut would split is replaced by one real pole at
+    its real part. If the chain has fewer than ``m`` poles, the most dominant real part is
+    repeated."""
     k = np.asarray(K, dtype=float)
     poles = np.roots(np.concatenate([[1.0], k[::-1]])).astype(complex)
     poles = sorted(poles, key=lambda p: (-p.real, abs(p.imag)))
@@ -119,8 +120,9 @@ def dominant_poles(K: Any, m: int) -> np.ndarray:
 
 
 def polynomial_gains(poles: Any) -> np.ndarray:
-    """Coefficients ``(c_0, ..., c_{m-1})`` of ``prod (s - p)`` (lowest order first, monic
-    term dropped): for PD ``(kp, kd)``, for PID ``(ki, kp, kd)``."""
+    """Coefficients ``(c_0, ..., c_{m-1})``, shape (m,), of ``prod (s - p)`` over the m
+    ``poles`` (lowest order first, monic term dropped): for PD ``(kp, kd)``, for PID
+    ``(ki, kp, kd)``."""
     c = np.real(np.poly(np.asarray(poles)))
     return c[1:][::-1].copy()
 
@@ -152,7 +154,8 @@ def design_cascaded(cfg: Config, *, integral: bool = True, inner_factor: float =
 
 def atan2_derivatives(N: Array, D: Array, N1: Array, D1: Array, N2: Array,
                       D2: Array) -> tuple[Array, Array]:
-    """First and second time derivatives of ``atan2(N, D)`` from those of N and D."""
+    """First and second time derivatives of ``atan2(N, D)`` from those of N and D
+    (elementwise: all of one shape)."""
     q = N * N + D * D
     c = D * N1 - N * D1
     first = c / q
@@ -177,11 +180,11 @@ class CascadedController:
     kt: Array
     gravity: Array
     reference: Any
-    integral: bool = static(True)
-    thrust: str = static("norm")
-    feedforward: bool = static(True)
-    cos_min: float = static(0.0)
-    a_min: float = static(1e-3)
+    integral: bool = static(default=True)
+    thrust: str = static(default="norm")
+    feedforward: bool = static(default=True)
+    cos_min: float = static(default=0.0)
+    a_min: float = static(default=1e-3)
 
     def init(self, y0: Array, t0: Array) -> Any:
         """Integrals of e_x, e_z start at zero (m s); a PD controller has no state."""
@@ -192,7 +195,8 @@ class CascadedController:
         return np.zeros(2) if self.integral else ()
 
     def step(self, cstate: Any, y: Array, t: Array, ref: Array) -> ControlOutput:
-        """Inputs (u1 m/s^2, u2 rad/s^2) and the integrators' rates (m) at state ``y``."""
+        """Inputs (u1 m/s^2, u2 rad/s^2), stacked (2,), and the integrators' rates (m), (2,)
+        or ``()``, at state ``y`` (6,), time ``t`` and reference ``ref`` (2, 5)."""
         x, z, th, xd, zd, thd = (y[i] for i in range(6))
         xr, zr = ref[0], ref[1]
         g = self.gravity
@@ -258,10 +262,12 @@ def cascaded_controller(cfg: Config, gains: CascadedGains | None = None, *,
         raise TypeError(f"give either gains or design options, not both: {design_options}")
     if not isinstance(gains, CascadedGains):
         raise TypeError(f"gains must be a CascadedGains, got {type(gains).__name__}")
+    # NumPy leaves, typed as the JAX arrays they are inside the traced law
     ctrl = CascadedController(
-        kx=np.array([gains.kp_x, gains.kd_x, gains.ki_x]),
-        kz=np.array([gains.kp_z, gains.kd_z, gains.ki_z]),
-        kt=np.array([gains.kp_theta, gains.kd_theta]), gravity=np.asarray(cfg.gravity),
+        kx=cast(Array, np.array([gains.kp_x, gains.kd_x, gains.ki_x])),
+        kz=cast(Array, np.array([gains.kp_z, gains.kd_z, gains.ki_z])),
+        kt=cast(Array, np.array([gains.kp_theta, gains.kd_theta])),
+        gravity=cast(Array, np.asarray(cfg.gravity)),
         reference=cfg.reference, integral=gains.integral, thrust=gains.thrust,
         feedforward=gains.feedforward, cos_min=math.cos(cfg.theta_limit), a_min=cfg.r1_min)
     if check:
