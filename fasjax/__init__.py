@@ -14,12 +14,16 @@ from ._config import (
     STATED_X_POLES,
     STATED_Z_POLES,
     Config,
-    controller_from_gains,
-    design,
-    make_controller,
     paper_setup,
 )
-from ._controller import Controller, ControlOutput, FASController, fas_law
+from ._controller import (
+    Controller,
+    ControlOutput,
+    FASController,
+    controller_from_gains,
+    fas_law,
+    make_controller,
+)
 from ._disturbance import (
     BandLimited,
     Bias,
@@ -39,6 +43,7 @@ from ._gains import (
     companion,
     compensator_gain,
     condition1_margin,
+    design,
     design_channel,
     design_gains,
     eigvec_P,

@@ -10,29 +10,23 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Callable
+from collections.abc import Sequence
 from typing import Any
 
-import jax
-import jax.numpy as jnp
 import numpy as np
+from jax.typing import ArrayLike
 
-from ._controller import EQ19_VARIANTS, FASController
 from ._disturbance import paper_disturbance
-from ._gains import (
-    GAIN_METHODS,
-    P_METHODS,
-    FASGains,
-    check_condition1,
-    check_lemma2_V,
-    check_poles,
-    design_gains,
-)
 from ._plant import PlantParams
 from ._reference import PaperReference
 from ._spec import nearest
 from .errors import ConfigError, ConfigTypeError
 
+#: how the gains are designed (Lemma 2, eq. 23; or the characteristic polynomial) and P chosen
+GAIN_METHODS: tuple[str, ...] = ("lemma2", "polynomial")
+P_METHODS: tuple[str, ...] = ("lyapunov", "eigvec")
+#: eq. (19) as corrected, or as printed (without its factor sin(theta))
+EQ19_VARIANTS: tuple[str, ...] = ("corrected", "printed")
 #: closed-loop eigenvalues whose Lemma 2 gains are the ones printed in Section 5
 PRINTED_X_POLES: tuple[float, ...] = (-1.0, -1.5, -2.0, -2.5)
 PRINTED_Z_POLES: tuple[float, ...] = (-1.0, -1.5)
@@ -236,35 +230,48 @@ def paper_setup(gains: str = "printed", **changes: Any) -> Config:
     return Config(x_poles=xp, z_poles=zp).replace(**changes)
 
 
-def design(cfg: Config) -> FASGains:
-    """Gain design for ``cfg``: Lemma 2 gains, P, and the compensated rows K (both channels).
+# ---------------------------------------------------------------------------------------
+# checks on concrete values (run before anything is traced)
+# ---------------------------------------------------------------------------------------
 
-    Computed once, in float64 whatever the rollout precision (so float32 rollouts get
-    accurately designed gains); the leaves are NumPy arrays. For gradients with respect to the
-    poles, eps or mu, call :func:`fasjax.design_gains` on traced values instead.
-    """
-    with jax.enable_x64(True):
-        def arr(v: Any) -> Any:
-            a = np.asarray(v)
-            return jnp.asarray(a, jnp.complex128 if np.iscomplexobj(a) else jnp.float64)
-
-        gains = design_gains(arr(cfg.x_poles), arr(cfg.z_poles), mu=arr(cfg.mu),
-                             epsilon=arr(cfg.epsilon), rho=arr(cfg.rho), robust=cfg.robust,
-                             p_method=cfg.p_method, q=arr(cfg.lyapunov_q), x_Z=arr(cfg.x_Z),
-                             z_Z=arr(cfg.z_Z), gain_method=cfg.gain_method)
-        return jax.tree_util.tree_map(np.asarray, gains)
+def check_condition1(name: str, poles: Sequence[complex], mu: float) -> None:
+    """Raise ValueError unless every pole satisfies Condition 1: Re(lambda) < -mu/2."""
+    worst = max(np.real(np.asarray(poles, dtype=complex)))
+    if not worst < -mu / 2:
+        raise ConfigError(
+            f"{name} = {tuple(poles)} violates Condition 1 for mu = {mu}: every pole needs "
+            f"Re(lambda) < -mu/2 = {-mu / 2:g}, but the largest real part is {worst:g}. "
+            f"Move the poles left or choose mu < {-2 * worst:g}.")
 
 
-def controller_from_gains(cfg: Config, gains: FASGains) -> FASController:
-    """The FAS controller for ``cfg``'s model and reference with the designed ``gains``."""
-    return FASController(Kx=gains.x.K, Kz=gains.z.K, gravity=np.asarray(cfg.gravity),
-                         reference=cfg.reference, eq19=cfg.eq19,
-                         cos_min=math.cos(cfg.theta_limit), r1_min=cfg.r1_min)
+def check_poles(name: str, poles: Sequence[complex], n: int, *, need_distinct: bool) -> None:
+    """Raise ValueError for a wrong count, non-finite values, unpaired complex poles, or (when
+    V of eq. 24 must be inverted) repeated poles."""
+    p = np.asarray(poles, dtype=np.complex128)
+    if p.shape != (n,):
+        raise ConfigError(f"{name} must hold exactly {n} poles, got {len(p)}: {tuple(poles)}")
+    if not np.all(np.isfinite(p)):
+        raise ConfigError(f"{name} must be finite, got {tuple(poles)}")
+    if np.any(np.abs(p.imag) > 0):
+        for value in p[np.abs(p.imag) > 0]:
+            if not np.any(np.isclose(p, np.conj(value), rtol=1e-12, atol=1e-12)):
+                raise ConfigError(f"{name}: complex pole {value} needs its conjugate in the "
+                                  "list, so that the gains are real")
+    if need_distinct:
+        for i in range(n):
+            for j in range(i + 1, n):
+                if abs(p[i] - p[j]) <= 1e-9 * max(1.0, abs(p[i])):
+                    raise ConfigError(
+                        f"{name} = {tuple(poles)} repeats the pole {p[i]}: Lemma 2 with a "
+                        "diagonal F needs distinct eigenvalues (det V != 0, eq. 25). Separate "
+                        "the poles, or use gain_method='polynomial' with p_method='lyapunov'.")
 
 
-def make_controller(cfg: Config) -> FASController:
-    """The FAS controller of ``cfg``: callable as ``ctrl(state[6], t) -> [u1, u2]``."""
-    return controller_from_gains(cfg, design(cfg))
-
-
-ControllerFactory = Callable[[Config], Any]
+def check_lemma2_V(name: str, Z: ArrayLike, poles: ArrayLike) -> None:
+    """Raise ValueError if det V(Z, F) = 0 (eq. 25) to working precision."""
+    z = np.ravel(np.asarray(Z, dtype=complex))
+    p = np.ravel(np.asarray(poles, dtype=complex))
+    V = z[None, :] * p[None, :] ** np.arange(p.size)[:, None]  # [Z; Z F; ...] for F = diag(p)
+    if not np.isfinite(np.linalg.cond(V)) or np.linalg.cond(V) > 1e12:
+        raise ConfigError(f"{name}: V(Z, F) of eq. (24) is singular for Z = {tuple(np.real(Z))} "
+                          "(eq. 25 needs det V != 0); choose Z with no zero entry")

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import math
 from typing import Any, NamedTuple, Protocol, TypeAlias, cast, runtime_checkable
 
 import jax
@@ -23,11 +24,11 @@ import numpy as np
 from jax import Array
 from jax.typing import ArrayLike
 
+from ._config import EQ19_VARIANTS, Config
+from ._gains import FASGains, design
 from ._math import _computed_once, sincos
 from ._pytree import pytree_dataclass, static
 from ._reference import reference_derivatives
-
-EQ19_VARIANTS: tuple[str, ...] = ("corrected", "printed")
 
 #: a short vector the law only indexes: an array, or a tuple of its components (the state's
 #: six rows, the gains split into scalars, an error and its derivatives)
@@ -444,3 +445,15 @@ def _call(ctrl: FASController, state: Array, t: Array) -> Array:
 
 
 _call_jit = jax.jit(_call)
+
+
+def controller_from_gains(cfg: Config, gains: FASGains) -> FASController:
+    """The FAS controller for ``cfg``'s model and reference with the designed ``gains``."""
+    return FASController(Kx=gains.x.K, Kz=gains.z.K, gravity=np.asarray(cfg.gravity),
+                         reference=cfg.reference, eq19=cfg.eq19,
+                         cos_min=math.cos(cfg.theta_limit), r1_min=cfg.r1_min)
+
+
+def make_controller(cfg: Config) -> FASController:
+    """The FAS controller of ``cfg``: callable as ``ctrl(state[6], t) -> [u1, u2]``."""
+    return controller_from_gains(cfg, design(cfg))

@@ -29,7 +29,7 @@ import os
 import pathlib
 import shutil
 import zipfile
-from collections.abc import Iterable, Mapping
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
@@ -283,9 +283,3 @@ def read_json_cache(path: str | os.PathLike, *, set_aside: bool = True) -> dict 
     except (TypeError, ValueError):
         ok = False
     return doc if ok else _bad(path, set_aside)
-
-
-def remove(paths: Iterable[str | os.PathLike]) -> None:
-    """Delete files if they exist."""
-    for p in paths:
-        pathlib.Path(p).unlink(missing_ok=True)

@@ -12,16 +12,14 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import Any, cast
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 from jax import Array
 from jax.typing import ArrayLike
 
+from ._config import GAIN_METHODS, P_METHODS, Config
 from ._pytree import pytree_dataclass, static
-from .errors import ConfigError
-
-P_METHODS: tuple[str, ...] = ("lyapunov", "eigvec")
-GAIN_METHODS: tuple[str, ...] = ("lemma2", "polynomial")
 
 
 def companion(gains: ArrayLike) -> Array:
@@ -246,46 +244,20 @@ def design_gains(x_poles: ArrayLike, z_poles: ArrayLike, *, mu: ArrayLike, epsil
                     robust=robust, p_method=p_method)
 
 
-# ---------------------------------------------------------------------------------------
-# checks on concrete values (run before anything is traced)
-# ---------------------------------------------------------------------------------------
+def design(cfg: Config) -> FASGains:
+    """Gain design for ``cfg``: Lemma 2 gains, P, and the compensated rows K (both channels).
 
-def check_condition1(name: str, poles: Sequence[complex], mu: float) -> None:
-    """Raise ValueError unless every pole satisfies Condition 1: Re(lambda) < -mu/2."""
-    worst = max(np.real(np.asarray(poles, dtype=complex)))
-    if not worst < -mu / 2:
-        raise ConfigError(
-            f"{name} = {tuple(poles)} violates Condition 1 for mu = {mu}: every pole needs "
-            f"Re(lambda) < -mu/2 = {-mu / 2:g}, but the largest real part is {worst:g}. "
-            f"Move the poles left or choose mu < {-2 * worst:g}.")
+    Computed once, in float64 whatever the rollout precision (so float32 rollouts get
+    accurately designed gains); the leaves are NumPy arrays. For gradients with respect to the
+    poles, eps or mu, call :func:`fasjax.design_gains` on traced values instead.
+    """
+    with jax.enable_x64(True):
+        def arr(v: Any) -> Any:
+            a = np.asarray(v)
+            return jnp.asarray(a, jnp.complex128 if np.iscomplexobj(a) else jnp.float64)
 
-
-def check_poles(name: str, poles: Sequence[complex], n: int, *, need_distinct: bool) -> None:
-    """Raise ValueError for a wrong count, non-finite values, unpaired complex poles, or (when
-    V of eq. 24 must be inverted) repeated poles."""
-    p = np.asarray(poles, dtype=np.complex128)
-    if p.shape != (n,):
-        raise ConfigError(f"{name} must hold exactly {n} poles, got {len(p)}: {tuple(poles)}")
-    if not np.all(np.isfinite(p)):
-        raise ConfigError(f"{name} must be finite, got {tuple(poles)}")
-    if np.any(np.abs(p.imag) > 0):
-        for value in p[np.abs(p.imag) > 0]:
-            if not np.any(np.isclose(p, np.conj(value), rtol=1e-12, atol=1e-12)):
-                raise ConfigError(f"{name}: complex pole {value} needs its conjugate in the "
-                                  "list, so that the gains are real")
-    if need_distinct:
-        for i in range(n):
-            for j in range(i + 1, n):
-                if abs(p[i] - p[j]) <= 1e-9 * max(1.0, abs(p[i])):
-                    raise ConfigError(
-                        f"{name} = {tuple(poles)} repeats the pole {p[i]}: Lemma 2 with a "
-                        "diagonal F needs distinct eigenvalues (det V != 0, eq. 25). Separate "
-                        "the poles, or use gain_method='polynomial' with p_method='lyapunov'.")
-
-
-def check_lemma2_V(name: str, Z: ArrayLike, poles: ArrayLike) -> None:
-    """Raise ValueError if det V(Z, F) = 0 (eq. 25) to working precision."""
-    V = lemma2_V(np.asarray(Z, dtype=complex), np.diag(np.asarray(poles, complex)))
-    if not np.isfinite(np.linalg.cond(V)) or np.linalg.cond(V) > 1e12:
-        raise ConfigError(f"{name}: V(Z, F) of eq. (24) is singular for Z = {tuple(np.real(Z))} "
-                          "(eq. 25 needs det V != 0); choose Z with no zero entry")
+        gains = design_gains(arr(cfg.x_poles), arr(cfg.z_poles), mu=arr(cfg.mu),
+                             epsilon=arr(cfg.epsilon), rho=arr(cfg.rho), robust=cfg.robust,
+                             p_method=cfg.p_method, q=arr(cfg.lyapunov_q), x_Z=arr(cfg.x_Z),
+                             z_Z=arr(cfg.z_Z), gain_method=cfg.gain_method)
+        return jax.tree_util.tree_map(np.asarray, gains)

@@ -7,7 +7,6 @@ from typing import Any
 
 import numpy as np
 
-from ._metrics import METRIC_DOCS
 from ._plant import INPUT_NAMES, STATE_NAMES
 
 _UNITS: dict[str, str] = {
@@ -169,8 +168,3 @@ class BatchResult:
                          "p95": float(np.percentile(v, 95)), "p99": float(np.percentile(v, 99)),
                          "max": float(np.max(v)), "min": float(np.min(v))}
         return out
-
-
-def describe_metrics() -> dict[str, str]:
-    """The meaning and unit of every metric."""
-    return dict(METRIC_DOCS)

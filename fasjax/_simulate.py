@@ -10,8 +10,9 @@ import jax.numpy as jnp
 import numpy as np
 from jax import Array
 
-from ._config import Config, controller_from_gains, design
-from ._gains import FASGains
+from ._config import Config
+from ._controller import controller_from_gains
+from ._gains import FASGains, design
 from ._metrics import DIAGNOSTICS, Certificate
 from ._plant import PlantParams
 from ._results import BatchResult, SimulationResult, make_signals

@@ -13,7 +13,8 @@ from collections.abc import Callable, Mapping
 from typing import Any
 
 from . import _spec
-from ._config import Config, make_controller
+from ._config import Config
+from ._controller import make_controller
 from ._io import gains_from_document, gains_to_document, load_gains
 from .errors import ConfigError, FasjaxError, SpecError
 

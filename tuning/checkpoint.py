@@ -82,18 +82,20 @@ def read_hash(path: str | pathlib.Path) -> str:
         return str(z["spec_hash"])
 
 
-def check_hash(path: str | pathlib.Path, spec_hash: str) -> None:
-    """Raise ValueError if ``path`` was written for another spec."""
+def check_hash(path: str | pathlib.Path, spec_hash: str, differences: str = "") -> None:
+    """Raise :class:`~fasjax.errors.ResultsFolderError` if ``path`` was written for another
+    spec (``differences``: what differs, when the folder's record tells)."""
     try:
         found = read_hash(path)
     except (OSError, ValueError, KeyError) as exc:
         raise ResultsFolderError(f"{str(path)!r} is not a readable tuning checkpoint "
                                  f"({exc}); remove it or pass --fresh") from None
     if found != spec_hash:
+        what = f"; {differences}" if differences else ""
         raise ResultsFolderError(
-            f"the checkpoint {str(path)!r} was written for another spec (hash {found}, this "
-            f"spec has hash {spec_hash}); use another --out directory, or --fresh to discard "
-            "it and start over")
+            f"the checkpoint {str(path)!r} was written for another spec (hash {found[:12]}, "
+            f"this spec has hash {spec_hash[:12]}{what}); use another --out directory, or "
+            "--fresh to discard it and start over")
 
 
 def load(path: str | pathlib.Path, spec_hash: str, template: Any) -> TrainState:

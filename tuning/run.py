@@ -16,8 +16,9 @@ from collections.abc import Callable
 from typing import Any
 
 import fasjax as fj
-from fasjax._folder import ResultsFolder
+from fasjax._folder import ResultsFolder, read_record
 from fasjax._io import atomic_write_json, atomic_write_text
+from fasjax._spec import differences
 from fasjax.errors import ConfigError
 
 from . import baseline as dfo
@@ -68,10 +69,12 @@ def tune(spec: Spec, out_dir: str | pathlib.Path, *, progress: bool = True,
     h = spec_hash(spec)
     folder = results_folder(out, spec)
     if not fresh:
-        folder.inspect()  # another command's or another spec's folder is refused first
+        record = read_record(out) if out.is_dir() else None
+        diff = "; ".join(differences(record.spec, folder.spec)) \
+            if record is not None and record.command == "tune" else ""
         for path in [out / "checkpoint.npz"] + [out / f"baseline_{m}.npz" for m in dfo.METHODS]:
             if path.exists():
-                check_hash(path, h)
+                check_hash(path, h, diff)
     folder.claim(fresh)
     seconds: dict[str, float] = {}
     t0 = time.perf_counter()

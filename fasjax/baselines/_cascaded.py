@@ -32,8 +32,9 @@ import jax.numpy as jnp
 import numpy as np
 from jax import Array
 
-from .._config import Config, design
+from .._config import Config
 from .._controller import ControlOutput, u1_dot_eq14, x_dddot_eq11, x_ddot_eq10
+from .._gains import design
 from .._pytree import pytree_dataclass, static
 from ._linearise import check_hover_stability
 

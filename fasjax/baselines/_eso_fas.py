@@ -32,7 +32,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax import Array
 
-from .._config import Config, design
+from .._config import Config
 from .._controller import (
     ControlOutput,
     r1_derivatives_eq17,
@@ -45,7 +45,7 @@ from .._controller import (
     x_dddot_eq11,
     x_ddot_eq10,
 )
-from .._gains import FASGains
+from .._gains import FASGains, design
 from .._pytree import pytree_dataclass, static
 from .._reference import reference_derivatives
 from ._linearise import check_hover_stability

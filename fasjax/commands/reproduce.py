@@ -114,9 +114,6 @@ def _argv() -> list[str] | None:
 
 def run(args: argparse.Namespace) -> int:
     """Run the reproduction (or the audit); 0 on success."""
-    import matplotlib
-
-    matplotlib.use("Agg")
     if args.audit:
         from ..reproduce._pipeline import audit
 

@@ -16,7 +16,8 @@ a (1+1)-ES search the same space at the same budget, so that the report compares
 from ._objective import Evaluator, Objective
 from ._properties import PROPERTIES, Property, objectives
 from ._report import worst_trajectory
-from ._run import FalsifyResult, MethodRun, falsify, load_worst
+from ._result import FalsifyResult, MethodRun
+from ._run import falsify, load_worst
 from ._search import METHODS, run_method
 from ._space import DisturbanceSpace, project_l1, spread_frequencies
 from ._spec import load_spec, parse_spec, spec_from_dict

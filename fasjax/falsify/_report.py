@@ -9,15 +9,13 @@ import io
 import math
 import pathlib
 from collections.abc import Mapping, Sequence
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
 from .._io import atomic_write_bytes, atomic_write_json, atomic_write_text
 from ._properties import PROPERTIES
-
-if TYPE_CHECKING:
-    from ._run import FalsifyResult, MethodRun
+from ._result import FalsifyResult, MethodRun
 
 #: the share of the best value a method must reach to count as having found it
 REACH = 0.95

@@ -5,7 +5,6 @@ report and the figures."""
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import math
 import os
@@ -26,6 +25,8 @@ from .._spec import check_precision_enabled
 from ..controllers import entry_config, get_controller
 from ._objective import Evaluator, Objective
 from ._properties import PROPERTIES, Property
+from ._report import write_figures, write_history, write_report
+from ._result import FalsifyResult, MethodRun
 from ._search import batch_shape, run_method
 from ._space import DisturbanceSpace, space_from_settings
 
@@ -46,39 +47,6 @@ WORST_DESCRIPTION = (
     "d3 (rad/s^2). The reference is x* = sin t, z* = cos t. 'objective' is the search's "
     "value of the property divided by its threshold (> 1 falsifies it), 'objective_f64' the "
     "same case re-simulated in float64.")
-
-
-@dataclasses.dataclass
-class MethodRun:
-    """One search: its method and seed, the best admissible point and value, and the record
-    (rollouts, seconds, best value after each call)."""
-
-    method: str
-    seed: int
-    best_value: float
-    best_z: np.ndarray | None
-    rollouts: list[float]
-    seconds: list[float]
-    best: list[float]
-    replayed: int
-    gradient_cost: float
-    compile_seconds: float = 0.0
-
-
-@dataclasses.dataclass
-class FalsifyResult:
-    """What :func:`falsify` produced (the same data as its files).
-
-    Attributes:
-        spec: the normalised spec. out: the results folder.
-        runs: ``{(controller label, property label): [MethodRun, ...]}``.
-        worst: the ``worst.json`` document.
-    """
-
-    spec: dict[str, Any]
-    out: pathlib.Path
-    runs: dict[tuple[str, str], list[MethodRun]]
-    worst: dict[str, Any]
 
 
 def results_folder(out: str | os.PathLike, spec: Mapping[str, Any]) -> ResultsFolder:
@@ -128,8 +96,6 @@ def falsify(spec: Mapping[str, Any], out: str | os.PathLike, *, fresh: bool = Fa
     that a run killed at any instant ends with the same worst cases. ``fresh`` starts over.
     """
     from tqdm.auto import tqdm
-
-    from ._report import write_figures, write_history, write_report
 
     check_precision_enabled(spec["precision"])
     out_dir = pathlib.Path(out)

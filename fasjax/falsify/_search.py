@@ -5,11 +5,16 @@ Every method maximises the property's objective over the space, evaluates batche
 call its cost in rollouts and keeps the best admissible point), and stops when the next call
 would exceed the budget. Each is deterministic given its seed and the objective's values.
 
-* ``gradient``: projected gradient ascent with optax's Adam from ``batch`` starts at once
-  (drawn like Monte-Carlo's points), in the space's normalised coordinates, the learning
-  rate decaying by a cosine schedule over the iterations the budget allows; after each step
-  the points are projected back onto the space. Each iteration's forward pass gives the
-  exact objectives of the current points.
+* ``gradient``: projected gradient ascent from ``batch`` starts at once (drawn like
+  Monte-Carlo's points), in the space's normalised coordinates: each start steps along its
+  own gradient scaled to unit length (``optimizer = "normalized_sgd"``, optax's SGD on the
+  normalised gradients; ``"adam"`` is optax's Adam on the raw ones), the learning rate
+  decaying by a cosine schedule over the iterations the budget allows; after each step the
+  points are projected back onto the space. Each iteration's forward pass gives the exact
+  objectives of the current points. Normalised steps suit the l1 ball: the projection then
+  concentrates the coefficients on the directions of largest gain, toward the ball's
+  corners where a worst case of a linear response lies, where Adam's per-coordinate steps
+  of equal size spread them over every coefficient.
 * ``monte_carlo``: independent points drawn from the space (:meth:`DisturbanceSpace.sample`).
 
 The derivative-free methods maximise the exact objective (the penalised smooth one where
@@ -29,6 +34,8 @@ from __future__ import annotations
 import math
 from typing import Any
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 
 from ._objective import Evaluator
@@ -54,21 +61,32 @@ def gradient_starts(batch: int, budget: float, gradient_cost: float) -> int:
     return max(1, min(batch, int(budget // gradient_cost)))
 
 
+OPTIMIZERS: tuple[str, ...] = ("normalized_sgd", "adam")
+
+
 def gradient_ascent(ev: Evaluator, space: DisturbanceSpace, rng: np.random.Generator,
-                    batch: int, *, learning_rate: float = 0.05, sample: str = "surface") -> None:
-    """Projected Adam ascent from ``batch`` starts until the budget is spent."""
+                    batch: int, *, learning_rate: float = 0.2, sample: str = "surface",
+                    optimizer: str = "normalized_sgd") -> None:
+    """Projected gradient ascent from ``batch`` starts until the budget is spent."""
     import optax
 
     n = gradient_starts(batch, ev.budget, ev.gradient_cost)
     iterations = max(1, int(ev.budget // ev.cost(n, True)))
     z = space.project(space.sample(rng, n, sample))
     schedule = optax.cosine_decay_schedule(learning_rate, iterations, alpha=0.1)
-    opt = optax.adam(schedule)
-    state = opt.init(z)
+    normalized = optimizer == "normalized_sgd"
+    opt = optax.sgd(schedule) if normalized else optax.adam(schedule)
+    with jax.enable_x64(True), jax.numpy_dtype_promotion("standard"):
+        state = opt.init(jnp.asarray(z))
     while ev.affordable(len(z), True):
         out = ev(z, grad=True)
         g = np.where(np.isfinite(out["grad"]), out["grad"], 0.0)
-        updates, state = opt.update(-g, state, z)  # optax minimises: ascend the objective
+        if normalized:
+            g = g / np.maximum(np.linalg.norm(g, axis=1, keepdims=True), 1e-300)
+        # optax minimises: ascend the objective (its step counter is int32, the schedule a
+        # Python float: standard promotion whatever the caller's setting)
+        with jax.enable_x64(True), jax.numpy_dtype_promotion("standard"):
+            updates, state = opt.update(jnp.asarray(-g), state, jnp.asarray(z))
         z = space.project(z + np.asarray(updates, np.float64))
 
 

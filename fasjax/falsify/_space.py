@@ -36,7 +36,6 @@ from .._plant import PlantParams
 from ..errors import ConfigError
 
 CHANNELS: tuple[str, ...] = ("d1", "d2", "d3")
-CHANNEL_UNITS: tuple[str, ...] = ("m/s^2", "m/s^2", "rad/s^2")
 STATE_LABELS: tuple[str, ...] = ("x", "z", "theta", "xdot", "zdot", "thetadot")
 
 

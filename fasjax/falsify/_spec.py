@@ -20,7 +20,8 @@ Top-level keys (defaults in brackets):
   ``x0_half_width`` (6 half-widths of the initial state's box about ``setup.x0``) [zeros];
 * ``[[properties]]``: ``name`` (see :data:`fasjax.falsify.PROPERTIES`), ``threshold`` (in the
   property's unit), ``t_start`` (s) [horizon / 2], ``assumption2`` [false], ``penalty`` [10];
-* ``[options.METHOD]``: the methods' settings: ``gradient.learning_rate`` [0.05],
+* ``[options.METHOD]``: the methods' settings: ``gradient.learning_rate`` [0.2],
+  ``gradient.optimizer`` ("normalized_sgd" or "adam") [normalized_sgd],
   ``cma_es.sigma`` [0.3], ``one_plus_one.sigma`` [0.3], ``monte_carlo.sample`` ("surface"
   or "uniform") [surface].
 """
@@ -39,7 +40,7 @@ from ..controllers import parse_controllers
 from ..errors import FasjaxError, SpecError
 from ._objective import GRADIENT_MODES
 from ._properties import ASSUMPTION2_CHANNEL, PROPERTIES
-from ._search import METHODS
+from ._search import METHODS, OPTIMIZERS
 
 SPEC_FORMAT = "fasjax-falsify/1"
 TOP_KEYS: tuple[str, ...] = ("name", "horizon", "dt", "precision", "controllers", "methods",
@@ -50,7 +51,7 @@ SPACE_KEYS: tuple[str, ...] = ("frequencies", "omega_min", "omega_max", "spacing
 PROPERTY_KEYS: tuple[str, ...] = ("name", "threshold", "t_start", "assumption2", "penalty")
 #: each method's settings and their defaults
 METHOD_OPTIONS: dict[str, dict[str, Any]] = {
-    "gradient": {"learning_rate": 0.05, "sample": "surface"},
+    "gradient": {"learning_rate": 0.2, "sample": "surface", "optimizer": "normalized_sgd"},
     "monte_carlo": {"sample": "surface"},
     "cma_es": {"sigma": 0.3, "penalty": 1.0},
     "one_plus_one": {"sigma": 0.3, "sample": "surface"},
@@ -138,8 +139,12 @@ def _options(raw: Any, methods: list[str]) -> dict[str, dict[str, Any]]:
         opts = dict(METHOD_OPTIONS[m])
         for key, value in given.items():
             where = f"options.{m}.{key}"
-            opts[key] = _spec.choice(where, value, SAMPLES) if key == "sample" else \
-                _spec.positive(where, value)
+            if key == "sample":
+                opts[key] = _spec.choice(where, value, SAMPLES)
+            elif key == "optimizer":
+                opts[key] = _spec.choice(where, value, OPTIMIZERS)
+            else:
+                opts[key] = _spec.positive(where, value)
         out[m] = opts
     return out
 

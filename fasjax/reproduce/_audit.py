@@ -18,19 +18,11 @@ import numpy as np
 from jax.scipy.linalg import expm
 from jax.typing import ArrayLike
 
-from .._config import (
-    STATED_X_POLES,
-    STATED_Z_POLES,
-    Config,
-    controller_from_gains,
-    design,
-    make_controller,
-    paper_setup,
-)
-from .._controller import x_dddot_eq11, x_ddot_eq10
+from .._config import STATED_X_POLES, STATED_Z_POLES, Config, paper_setup
+from .._controller import controller_from_gains, make_controller, x_dddot_eq11, x_ddot_eq10
 from .._derivatives import time_derivatives
 from .._disturbance import paper_disturbance
-from .._gains import characteristic_coefficients, companion, lemma2_gains
+from .._gains import characteristic_coefficients, companion, design, lemma2_gains
 from .._reference import reference_derivatives
 from .._simulate import simulate, simulate_batch
 from ._cases import reduction_percent

@@ -14,8 +14,8 @@ from typing import Any
 import numpy as np
 
 from .. import __version__
-from .._config import design
-from ._cases import Case, baseline_names, reduction_percent
+from .._gains import design
+from ._cases import Case, reduction_percent
 from ._figures import FIGURES
 from ._schema import SUMMARY_FORMAT
 from ._settings import (
@@ -338,8 +338,3 @@ def render_report(summary: dict[str, Any]) -> str:
             "## Timing", "",
             ", ".join(f"{k}: {v:.1f} s" for k, v in summary["timing_s"].items()), ""]
     return "\n".join(out)
-
-
-def registered_baselines() -> tuple[str, ...]:
-    """For the report's --compare note (re-exported for the command)."""
-    return baseline_names()

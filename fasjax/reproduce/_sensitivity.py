@@ -22,7 +22,7 @@ from typing import Any
 import jax
 import numpy as np
 
-from .._config import Config
+from .._config import P_METHODS, Config
 from .._io import atomic_write_json
 from .._simulate import simulate_batch
 from ..families import perturb_states
@@ -40,7 +40,6 @@ from ._settings import (
 MU_FRACTIONS: tuple[float, ...] = (0.05, 0.25, 0.5, 0.75, 0.95)
 MU_FRACTIONS_FULL: tuple[float, ...] = (0.05, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9,
                                         0.95)
-P_METHODS: tuple[str, ...] = ("lyapunov", "eigvec")
 N_RANDOM_STARTS = 16
 RANDOM_SCALE: tuple[float, ...] = (0.05, 0.05, 0.05, 0.05, 0.05, 0.05)
 RUN_METRICS: tuple[str, ...] = ("max_abs_ex", "max_abs_ez", "peak_u1", "peak_u2",

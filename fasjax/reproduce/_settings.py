@@ -186,7 +186,7 @@ def settings_from_dict(doc: Mapping[str, Any], base_dir: str | os.PathLike = "."
         elif key in _FLOATS:
             kw[key] = _spec.number(key, value)
         elif key in _INTS:
-            kw[key] = _spec.integer(key, value, low=-2**62)
+            kw[key] = _spec.integer(key, value)
         elif key in _BOOLS:
             kw[key] = _spec.boolean(key, value)
         elif key == "x0":

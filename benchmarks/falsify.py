@@ -1,0 +1,151 @@
+"""Benchmark of ``fasjax falsify``: the gradient search against Monte Carlo, CMA-ES and a
+(1+1)-ES on the same space, objective, budget and clock, over several seeds.
+
+    python benchmarks/falsify.py            # examples/falsify_paper.toml, 3 seeds, 1e4 rollouts
+    python benchmarks/falsify.py --quick    # a small budget and horizon, to check it works
+
+For the spec's first property (post-transient max |e_x| of the paper's controller; 48
+disturbance coefficients, mass, inertia and three initial-state entries) every method runs
+with a budget of 10^4 rollouts (a gradient counted at its measured cost in rollouts); the
+printout gives, side by side, the best objective each reaches within 10^2, 10^3 and 10^4
+rollouts (median over the seeds), the rollouts and the wall time each needs to reach 95 % of
+the best value any method found, and their ratios to the gradient's; and the measured cost
+of a gradient in reverse and in forward mode at this parameter count. The figures are also
+written as JSON (``--json``, default ``benchmarks/results/falsify.json``).
+
+Targets: the gradient search reaches 95 % of the best with at least 10x fewer rollouts than
+Monte Carlo and 3x fewer than CMA-ES, in less wall time than both, and at 10^4 rollouts its
+worst case is at least 1.5x Monte Carlo's.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import pathlib
+import platform
+import sys
+import tempfile
+import time
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+os.environ.setdefault("JAX_NUM_CPU_DEVICES", str(os.cpu_count() or 1))
+
+import numpy as np  # noqa: E402
+
+from fasjax import falsify as fz  # noqa: E402
+from fasjax.falsify._report import REACH, best_at, reach  # noqa: E402
+from fasjax.falsify._run import base_config, make_objective, make_space  # noqa: E402
+
+BUDGETS = (100, 1000, 10000)
+TARGET_MC, TARGET_CMA, TARGET_VALUE = 10.0, 3.0, 1.5
+
+
+def _median(values: list[float]) -> float:
+    finite = [v for v in values if v is not None and math.isfinite(v)]
+    return float(np.median(finite)) if len(finite) == len(values) and finite else math.nan
+
+
+def gradient_costs(spec: dict, prop: fz.Property) -> dict[str, float]:
+    """What a gradient of a batch costs in forward rollouts, reverse and forward mode."""
+    from fasjax.controllers import entry_config, get_controller
+
+    cfg = entry_config(base_config(spec), spec["controllers"][0])
+    ctrl = get_controller(spec["controllers"][0]["name"], cfg)
+    space = make_space(spec, cfg, prop)
+    z = space.project(space.sample(np.random.default_rng(0), spec["batch"]))
+    out = {}
+    for mode in ("reverse", "forward"):
+        obj = make_objective(dict(spec, gradient=mode), cfg, ctrl, space, prop)
+        out[mode] = obj.gradient_cost(z)
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--quick", action="store_true", help="a small budget and horizon")
+    ap.add_argument("--spec", default=str(ROOT / "examples" / "falsify_paper.toml"))
+    ap.add_argument("--seeds", type=int, default=3)
+    ap.add_argument("--json", default=str(ROOT / "benchmarks" / "results" / "falsify.json"))
+    args = ap.parse_args()
+    budgets = (100, 1000) if args.quick else BUDGETS
+    overrides = {"seeds": list(range(1 if args.quick else args.seeds)),
+                 "budget": budgets[-1]}
+    spec = fz.load_spec(args.spec, overrides=overrides)
+    if args.quick:
+        spec = dict(spec, horizon=4.0)
+        spec["properties"] = [dict(spec["properties"][0], t_start=2.0)]
+    spec["properties"] = spec["properties"][:1]
+    prop = fz.Property(**spec["properties"][0])
+    print(f"falsify benchmark: {pathlib.Path(args.spec).name}, property {prop.name} "
+          f"(threshold {prop.threshold:g}, t >= {prop.t_start:g} s), {spec['horizon']:g} s at "
+          f"dt {spec['dt']:g}, {len(spec['seeds'])} seeds, budget {budgets[-1]} rollouts per "
+          f"search, batch {spec['batch']}; {platform.processor() or platform.machine()}, "
+          f"{os.cpu_count()} cores", flush=True)
+    t0 = time.perf_counter()
+    costs = gradient_costs(spec, prop)
+    print(f"gradient cost (rollouts per point, batch {spec['batch']}): reverse "
+          f"{costs['reverse']:.2f}, forward {costs['forward']:.2f} "
+          f"({'reverse' if costs['reverse'] <= costs['forward'] else 'forward'} is faster)",
+          flush=True)
+    spec["gradient"] = "reverse" if costs["reverse"] <= costs["forward"] else "forward"
+    spec["gradient_cost"] = round(min(costs.values()), 3)
+    with tempfile.TemporaryDirectory() as tmp:
+        result = fz.falsify(spec, pathlib.Path(tmp) / "out", quiet=False)
+    runs = next(iter(result.runs.values()))
+    best_all = max(r.best_value for r in runs)
+    target = REACH * best_all
+    rows = {}
+    for m in spec["methods"]:
+        mine = [r for r in runs if r.method == m]
+        hits = [reach(r, target) for r in mine]
+        rows[m] = {
+            "best_at": {b: _median([best_at(r, b) for r in mine]) for b in budgets},
+            "rollouts_to_reach": _median([h[0] if h else math.inf for h in hits]),
+            "seconds_to_reach": _median([h[1] if h else math.inf for h in hits]),
+            "reached": sum(h is not None for h in hits), "seeds": len(mine),
+            "seconds": _median([r.seconds[-1] for r in mine]),
+            "compile_s": max(r.compile_seconds for r in mine)}
+    head = "| method | " + " | ".join(f"best at {b:g}" for b in budgets) + \
+        f" | rollouts to {REACH:.0%} of best | s to {REACH:.0%} | s per search |"
+    print(f"\nbest value any search found: {best_all:.4g} (objective = max|e_x| / threshold)")
+    print(head)
+    print("|---" * (len(budgets) + 4) + "|")
+    for m, r in rows.items():
+        print(f"| {m} | " + " | ".join(f"{r['best_at'][b]:.4g}" for b in budgets) +
+              f" | {r['rollouts_to_reach']:.4g} ({r['reached']}/{r['seeds']}) | "
+              f"{r['seconds_to_reach']:.3g} | {r['seconds']:.3g} |")
+    g = rows.get("gradient")
+    verdicts = {}
+    if g is not None:
+        for other, need in (("monte_carlo", TARGET_MC), ("cma_es", TARGET_CMA)):
+            if other in rows:
+                ratio = rows[other]["rollouts_to_reach"] / g["rollouts_to_reach"]
+                tratio = rows[other]["seconds_to_reach"] / g["seconds_to_reach"]
+                verdicts[other] = {"rollout_ratio": ratio, "time_ratio": tratio,
+                                   "target": need}
+                print(f"{other}: needs {ratio:.3g}x the gradient's rollouts (target >= {need:g}: "
+                      f"{'met' if ratio >= need else 'missed'}) and {tratio:.3g}x its wall time "
+                      f"(target > 1: {'met' if tratio > 1 else 'missed'})")
+        if "monte_carlo" in rows:
+            b = budgets[-1]
+            vr = g["best_at"][b] / rows["monte_carlo"]["best_at"][b]
+            verdicts["value_vs_mc"] = {"ratio": vr, "target": TARGET_VALUE}
+            print(f"at {b:g} rollouts the gradient's worst case is {vr:.3g}x Monte Carlo's "
+                  f"(target >= {TARGET_VALUE:g}: {'met' if vr >= TARGET_VALUE else 'missed'})")
+    print(f"\ntotal {time.perf_counter() - t0:.0f} s")
+    out = pathlib.Path(args.json)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps({"benchmark": "falsify", "spec": pathlib.Path(args.spec).name,
+                               "quick": args.quick, "machine": platform.machine(),
+                               "cores": os.cpu_count(), "gradient_cost": costs,
+                               "best_value": best_all, "methods": rows, "verdicts": verdicts},
+                              indent=2, default=str) + "\n")
+    print(f"wrote {out}")
+
+
+if __name__ == "__main__":
+    main()
