@@ -29,6 +29,7 @@ from ._gains import FASGains, design
 from ._math import _computed_once, sincos
 from ._pytree import pytree_dataclass, static
 from ._reference import reference_derivatives
+from .errors import ConfigError
 
 #: a short vector the law only indexes: an array, or a tuple of its components (the state's
 #: six rows, the gains split into scalars, an error and its derivatives)
@@ -253,7 +254,7 @@ def fas_law(y: Array, ref: Array, Kx: Array, Kz: Array, gravity: Array, *,
         u1_s = u1_eq6(p.R1_s, p.cos_s)
         u2 = u2_eq18_19_printed(p.v, p.R2, p.W1, p.W2, p.R1_s, u1_s, p.sin_t, p.cos_s)
     else:
-        raise ValueError(f"eq19 must be one of {EQ19_VARIANTS}, got {eq19!r}")
+        raise ConfigError(f"eq19 must be one of {EQ19_VARIANTS}, got {eq19!r}")
     return FASTerms(p.R1, p.R1_dot, p.R1_ddot, p.u1, p.u1_dot, p.v, u2, p.ok_cos & p.ok_r1)
 
 

@@ -8,6 +8,8 @@ import jax
 import jax.numpy as jnp
 from jax import Array
 
+from .errors import ConfigError
+
 
 def time_derivatives(fn: Callable[[Array], Array], t: Array, order: int) -> Array:
     """Stack ``[fn(t), fn'(t), ..., fn^(order)(t)]`` along a new last axis.
@@ -16,7 +18,7 @@ def time_derivatives(fn: Callable[[Array], Array], t: Array, order: int) -> Arra
     Derivatives are exact up to floating point (automatic differentiation, not differences).
     """
     if order < 0:
-        raise ValueError(f"order must be >= 0, got {order}")
+        raise ConfigError(f"order must be >= 0, got {order}")
     t = jnp.asarray(t)
 
     def nth(k: int) -> Callable[[Array], Array]:

@@ -20,6 +20,7 @@ from jax.typing import ArrayLike
 
 from ._config import GAIN_METHODS, P_METHODS, Config
 from ._pytree import pytree_dataclass, static
+from .errors import ConfigError
 
 
 def companion(gains: ArrayLike) -> Array:
@@ -200,14 +201,14 @@ def design_channel(poles: ArrayLike, Z: ArrayLike, mu: ArrayLike, epsilon: Array
     elif gain_method == "polynomial":
         A = characteristic_coefficients(poles)
     else:
-        raise ValueError(f"gain_method must be one of {GAIN_METHODS}, got {gain_method!r}")
+        raise ConfigError(f"gain_method must be one of {GAIN_METHODS}, got {gain_method!r}")
     n = A.shape[0]
     if p_method == "lyapunov":
         P = lyapunov_P(companion(A), mu, q * jnp.eye(n, dtype=A.dtype))
     elif p_method == "eigvec":
         P = eigvec_P(lemma2_V(Z, F)).astype(A.dtype)
     else:
-        raise ValueError(f"p_method must be one of {P_METHODS}, got {p_method!r}")
+        raise ConfigError(f"p_method must be one of {P_METHODS}, got {p_method!r}")
     K = A + compensator_gain(P, rho, epsilon) if robust else A
     return ChannelGains(poles=poles, A=A, P=P, K=K, rho=jnp.asarray(rho, A.dtype))
 

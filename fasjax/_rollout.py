@@ -45,6 +45,7 @@ from ._plant import (
 )
 from ._pytree import pytree_dataclass
 from ._reference import reference_derivatives
+from .errors import ConfigError
 
 #: the state inside a step: stacked, shape (6,) per trajectory (the forward rollout and
 #: ``adjoint="checkpoint"``), or six separate rows (x, z, theta, xdot, zdot, thetadot;
@@ -158,13 +159,13 @@ def tail_start(opts: Options) -> int:
 def check_adjoint(opts: Options) -> None:
     """Reject an ``adjoint`` option the rollout cannot honour (before compilation)."""
     if opts.adjoint not in ADJOINTS:
-        raise ValueError(f"adjoint must be one of {ADJOINTS}, got {opts.adjoint!r}")
+        raise ConfigError(f"adjoint must be one of {ADJOINTS}, got {opts.adjoint!r}")
     if opts.adjoint == "stages" and opts.control_every:
-        raise ValueError('adjoint="stages" needs continuous control (control_every = 0, '
-                         f'no control_period), got control_every = {opts.control_every}')
+        raise ConfigError('adjoint="stages" needs continuous control (control_every = 0, '
+                          f'no control_period), got control_every = {opts.control_every}')
     if opts.adjoint == "stages" and opts.save_every:
-        raise ValueError('adjoint="stages" keeps no trajectories: save_every must be 0, got '
-                         f'{opts.save_every}')
+        raise ConfigError('adjoint="stages" keeps no trajectories: save_every must be 0, got '
+                          f'{opts.save_every}')
 
 
 def chunk_length(opts: Options) -> int:

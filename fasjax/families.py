@@ -20,6 +20,7 @@ from jax import Array
 from ._disturbance import BandLimited, Bias, Gust, Sinusoid, Step
 from ._plant import PlantParams
 from ._sensor import SensorNoise
+from .errors import ConfigError
 
 Range = Sequence[float] | Sequence[Sequence[float]]
 
@@ -31,23 +32,23 @@ def _range(name: str, value: Range, channels: int = 3, *, positive: bool = False
     if a.shape == (2,):
         a = np.tile(a, (channels, 1))
     if a.shape != (channels, 2):
-        raise ValueError(f"{name} must be a (low, high) pair or {channels} such pairs, got "
-                         f"{value!r}")
+        raise ConfigError(f"{name} must be a (low, high) pair or {channels} such pairs, got "
+                          f"{value!r}")
     low, high = a[:, 0], a[:, 1]
     if not np.all(np.isfinite(a)):
-        raise ValueError(f"{name} must be finite, got {value!r}")
+        raise ConfigError(f"{name} must be finite, got {value!r}")
     if np.any(high < low):
-        raise ValueError(f"{name}: each range needs low <= high, got {value!r}")
+        raise ConfigError(f"{name}: each range needs low <= high, got {value!r}")
     if positive and np.any(low <= 0):
-        raise ValueError(f"{name} must be > 0, got {value!r}")
+        raise ConfigError(f"{name} must be > 0, got {value!r}")
     if nonnegative and np.any(low < 0):
-        raise ValueError(f"{name} must be >= 0, got {value!r}")
+        raise ConfigError(f"{name} must be >= 0, got {value!r}")
     return low, high
 
 
 def _count(n: Any) -> int:
     if not isinstance(n, int | np.integer) or n < 1:
-        raise ValueError(f"n (the number of samples) must be a positive integer, got {n!r}")
+        raise ConfigError(f"n (the number of samples) must be a positive integer, got {n!r}")
     return int(n)
 
 
@@ -104,11 +105,11 @@ def sample_band_limited(key: Array, n: int, rms: Sequence[float] | float = 0.02,
     n = _count(n)
     rms_a = np.broadcast_to(np.asarray(rms, dtype=float), (3,))
     if np.any(rms_a < 0) or not np.all(np.isfinite(rms_a)):
-        raise ValueError(f"rms must be finite and >= 0, got {rms!r}")
+        raise ConfigError(f"rms must be finite and >= 0, got {rms!r}")
     if not (math.isfinite(cutoff) and cutoff > 0):
-        raise ValueError(f"cutoff must be a frequency > 0 in rad/s, got {cutoff!r}")
+        raise ConfigError(f"cutoff must be a frequency > 0 in rad/s, got {cutoff!r}")
     if not isinstance(components, int) or components < 1:
-        raise ValueError(f"components must be a positive integer, got {components!r}")
+        raise ConfigError(f"components must be a positive integer, got {components!r}")
     k = jax.random.split(key, 2)
     shape = (n, 3, components)
     freq = cutoff * (1.0 - np.asarray(jax.random.uniform(k[0], shape, jnp.float32), float))
@@ -132,9 +133,9 @@ def perturb_states(key: Array, n: int, base: Sequence[float] | np.ndarray,
     base_a = np.asarray(base, dtype=float)
     scale_a = np.broadcast_to(np.asarray(scale, dtype=float), (6,))
     if base_a.shape != (6,):
-        raise ValueError(f"base must be a state of 6 entries, got {base!r}")
+        raise ConfigError(f"base must be a state of 6 entries, got {base!r}")
     if np.any(scale_a < 0) or not np.all(np.isfinite(scale_a)):
-        raise ValueError(f"scale must be finite and >= 0, got {scale!r}")
+        raise ConfigError(f"scale must be finite and >= 0, got {scale!r}")
     z = np.asarray(jax.random.normal(key, (n, 6), jnp.float32), float)
     x0 = base_a + scale_a * z
     x0[:, 2] = np.clip(x0[:, 2], -0.95 * theta_limit, 0.95 * theta_limit)
@@ -162,9 +163,9 @@ def sample_sensor_noise(key: Array, n: int, sigma: Sequence[float],
     n = _count(n)
     sig = np.broadcast_to(np.asarray(sigma, dtype=float), (6,))
     if np.any(sig < 0) or not np.all(np.isfinite(sig)):
-        raise ValueError(f"sigma must be 6 finite values >= 0, got {sigma!r}")
+        raise ConfigError(f"sigma must be 6 finite values >= 0, got {sigma!r}")
     if not (math.isfinite(period) and period > 0):
-        raise ValueError(f"period must be > 0 s, got {period!r}")
+        raise ConfigError(f"period must be > 0 s, got {period!r}")
     keys = np.asarray(jax.random.split(key, n))
     return SensorNoise(key=keys, sigma=np.broadcast_to(sig, (n, 6)).copy(),
                        period=np.full(n, float(period)))

@@ -36,6 +36,7 @@ from .._config import Config
 from .._controller import ControlOutput, u1_dot_eq14, x_dddot_eq11, x_ddot_eq10
 from .._gains import design
 from .._pytree import pytree_dataclass, static
+from ..errors import ConfigError, ConfigTypeError
 from ._linearise import check_hover_stability
 
 THRUST_MODES: tuple[str, ...] = ("norm", "vertical")
@@ -43,10 +44,10 @@ THRUST_MODES: tuple[str, ...] = ("norm", "vertical")
 
 def _real(name: str, value: Any, *, positive: bool = False) -> float:
     if isinstance(value, bool) or not isinstance(value, int | float | np.integer | np.floating):
-        raise TypeError(f"{name} must be a real number, got {value!r}")
+        raise ConfigTypeError(f"{name} must be a real number, got {value!r}")
     v = float(value)
     if not math.isfinite(v) or (positive and not v > 0):
-        raise ValueError(f"{name} must be finite{' and > 0' if positive else ''}, got {value!r}")
+        raise ConfigError(f"{name} must be finite{' and > 0' if positive else ''}, got {value!r}")
     return v
 
 
@@ -81,12 +82,12 @@ class CascadedGains:
             object.__setattr__(self, f, _real(f, getattr(self, f)))
         for f in ("integral", "feedforward"):
             if not isinstance(getattr(self, f), bool | np.bool_):
-                raise TypeError(f"{f} must be True or False, got {getattr(self, f)!r}")
+                raise ConfigTypeError(f"{f} must be True or False, got {getattr(self, f)!r}")
         if self.thrust not in THRUST_MODES:
-            raise ValueError(f"thrust must be one of {THRUST_MODES}, got {self.thrust!r}")
+            raise ConfigError(f"thrust must be one of {THRUST_MODES}, got {self.thrust!r}")
         if not self.integral and (self.ki_x != 0 or self.ki_z != 0):
-            raise ValueError(f"ki_x = {self.ki_x}, ki_z = {self.ki_z} need integral=True "
-                             "(a PD controller has no integrator state)")
+            raise ConfigError(f"ki_x = {self.ki_x}, ki_z = {self.ki_z} need integral=True "
+                              "(a PD controller has no integrator state)")
 
     def replace(self, **changes: Any) -> CascadedGains:
         """A validated copy with ``changes`` applied."""
@@ -260,9 +261,9 @@ def cascaded_controller(cfg: Config, gains: CascadedGains | None = None, *,
     if gains is None:
         gains = design_cascaded(cfg, **design_options)
     elif design_options:
-        raise TypeError(f"give either gains or design options, not both: {design_options}")
+        raise ConfigTypeError(f"give either gains or design options, not both: {design_options}")
     if not isinstance(gains, CascadedGains):
-        raise TypeError(f"gains must be a CascadedGains, got {type(gains).__name__}")
+        raise ConfigTypeError(f"gains must be a CascadedGains, got {type(gains).__name__}")
     # NumPy leaves, typed as the JAX arrays they are inside the traced law
     ctrl = CascadedController(
         kx=cast(Array, np.array([gains.kp_x, gains.kd_x, gains.ki_x])),

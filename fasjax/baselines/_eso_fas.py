@@ -48,6 +48,7 @@ from .._controller import (
 from .._gains import FASGains, design
 from .._pytree import pytree_dataclass, static
 from .._reference import reference_derivatives
+from ..errors import ConfigError, ConfigTypeError
 from ._linearise import check_hover_stability
 from ._observer import bandwidth_gains, check_bandwidth, eso
 
@@ -90,11 +91,11 @@ class EsoFasParams:
         for name in ("bandwidth", "derivative_bandwidth"):
             object.__setattr__(self, name, check_bandwidth(name, getattr(self, name)))
         if self.derivatives not in DERIVATIVE_SOURCES:
-            raise ValueError(f"derivatives must be one of {DERIVATIVE_SOURCES}, got "
-                             f"{self.derivatives!r}")
+            raise ConfigError(f"derivatives must be one of {DERIVATIVE_SOURCES}, got "
+                              f"{self.derivatives!r}")
         for name in ("estimate_disturbance", "use_compensator"):
             if not isinstance(getattr(self, name), bool | np.bool_):
-                raise TypeError(f"{name} must be True or False, got {getattr(self, name)!r}")
+                raise ConfigTypeError(f"{name} must be True or False, got {getattr(self, name)!r}")
 
     def replace(self, **changes: Any) -> EsoFasParams:
         """A validated copy with ``changes`` applied."""
@@ -237,9 +238,9 @@ def eso_fas_controller(cfg: Config, params: EsoFasParams | None = None, *,
     if params is None:
         params = EsoFasParams(**options)
     elif options:
-        raise TypeError(f"give either params or options, not both: {options}")
+        raise ConfigTypeError(f"give either params or options, not both: {options}")
     if not isinstance(params, EsoFasParams):
-        raise TypeError(f"params must be an EsoFasParams, got {type(params).__name__}")
+        raise ConfigTypeError(f"params must be an EsoFasParams, got {type(params).__name__}")
     if gains is None:
         gains = design(cfg.replace(robust=params.use_compensator))
     Kx, Kz = (gains.x.K, gains.z.K) if params.use_compensator else (gains.x.A, gains.z.A)

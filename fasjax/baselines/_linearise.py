@@ -25,6 +25,7 @@ from jax.flatten_util import ravel_pytree
 
 from .._plant import plant_rhs
 from .._simulate import cast_tree
+from ..errors import ConfigError
 
 #: an eigenvalue with Re(lambda) >= -STABILITY_MARGIN (1/s) counts as not asymptotically stable
 STABILITY_MARGIN = 1e-9
@@ -120,12 +121,12 @@ def check_hover_stability(what: str, controller: Any, gravity: float, hover_csta
     """
     lin = linearise_at_hover(controller, gravity, hover_cstate)
     if not lin.residual < 1e-8:
-        raise ValueError(f"{what}: hover at the origin is not an equilibrium of the closed loop "
-                         f"(residual {lin.residual:.3g}); the controller's hover state is wrong")
+        raise ConfigError(f"{what}: hover at the origin is not an equilibrium of the closed loop "
+                          f"(residual {lin.residual:.3g}); the controller's hover state is wrong")
     eig = np.linalg.eigvals(lin.closed)
     worst = eig[np.argmax(eig.real)]
     if not np.all(np.isfinite(eig)) or worst.real >= -STABILITY_MARGIN:
-        raise ValueError(
+        raise ConfigError(
             f"{what}: the closed loop linearised about hover is not asymptotically stable: "
             f"eigenvalue {_fmt(worst)} 1/s has Re >= 0 (all eigenvalues: "
             f"{', '.join(_fmt(e) for e in sorted(eig, key=lambda e: -e.real))}).{hint}")
@@ -134,7 +135,7 @@ def check_hover_stability(what: str, controller: Any, gravity: float, hover_csta
         zw = z[np.argmax(np.abs(z))]
         if not np.abs(zw) < 1.0:
             s_equiv = np.log(complex(zw)) / control_period
-            raise ValueError(
+            raise ConfigError(
                 f"{what}: the sample-and-hold loop (control_period = {control_period:g} s) "
                 f"linearised about hover is unstable: eigenvalue {_fmt(zw)} of the one-period "
                 f"map has modulus {abs(zw):.4g} >= 1 (equivalent to {_fmt(s_equiv)} 1/s). "

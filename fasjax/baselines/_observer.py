@@ -23,14 +23,16 @@ import jax.numpy as jnp
 import numpy as np
 from jax import Array
 
+from ..errors import ConfigError, ConfigTypeError
+
 
 def check_bandwidth(name: str, value: Any) -> float:
     """``value`` as a float, or ValueError unless it is a finite bandwidth > 0 (rad/s)."""
     if isinstance(value, bool) or not isinstance(value, int | float | np.integer | np.floating):
-        raise TypeError(f"{name} must be a real number (rad/s), got {value!r}")
+        raise ConfigTypeError(f"{name} must be a real number (rad/s), got {value!r}")
     v = float(value)
     if not (math.isfinite(v) and v > 0):
-        raise ValueError(f"{name} must be a finite observer bandwidth > 0 rad/s, got {value!r}")
+        raise ConfigError(f"{name} must be a finite observer bandwidth > 0 rad/s, got {value!r}")
     return v
 
 
@@ -39,7 +41,7 @@ def bandwidth_gains(bandwidth: float, order: int) -> np.ndarray:
     ``-omega``."""
     omega = check_bandwidth("bandwidth", bandwidth)
     if not isinstance(order, int) or order < 1:
-        raise ValueError(f"order must be a positive integer, got {order!r}")
+        raise ConfigError(f"order must be a positive integer, got {order!r}")
     return np.array([math.comb(order, i) * omega**i for i in range(1, order + 1)])
 
 

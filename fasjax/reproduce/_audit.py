@@ -25,6 +25,7 @@ from .._disturbance import paper_disturbance
 from .._gains import characteristic_coefficients, companion, design, lemma2_gains
 from .._reference import reference_derivatives
 from .._simulate import simulate, simulate_batch
+from ..errors import ConfigError
 from ._cases import reduction_percent
 from ._sensitivity import MU_FRACTIONS, mu_limit
 from ._settings import INITIAL_STATES, PAPER_REDUCTIONS, initial_state
@@ -53,9 +54,9 @@ class AuditSettings:
         for name in ("t_final", "dt", "stiff_dt", "stiff_t_final"):
             v = getattr(self, name)
             if not isinstance(v, int | float) or not math.isfinite(v) or v <= 0:
-                raise ValueError(f"{name} must be a finite number > 0, got {v!r}")
+                raise ConfigError(f"{name} must be a finite number > 0, got {v!r}")
         if self.dt >= self.t_final / 4 or self.stiff_dt >= self.stiff_t_final / 4:
-            raise ValueError("the audit needs at least 4 steps per horizon")
+            raise ConfigError("the audit needs at least 4 steps per horizon")
 
 
 def _starts(cfg: Config) -> np.ndarray:
