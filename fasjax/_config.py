@@ -51,6 +51,38 @@ def _positive(name: str, value: Any, *, allow_zero: bool = False) -> float:
     return v
 
 
+def _epsilon(value: Any) -> float | tuple[float, float]:
+    """eps as one float, or the pair (eps_x, eps_z) when the channels differ."""
+    if isinstance(value, tuple | list | np.ndarray) and np.ndim(value) == 1:
+        if len(value) != 2:
+            raise ConfigError(f"epsilon must be one value or a pair (eps_x, eps_z), got "
+                              f"{value!r}")
+        pair = (_positive("epsilon_x", value[0]), _positive("epsilon_z", value[1]))
+        return pair[0] if pair[0] == pair[1] else pair
+    return _positive("epsilon", value)
+
+
+def _weight(name: str, value: Any, n: int) -> tuple | None:
+    """A symmetric positive definite (n, n) matrix as nested tuples (None stays None)."""
+    if value is None:
+        return None
+    try:
+        W = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ConfigTypeError(f"{name} must be a ({n}, {n}) matrix of numbers, got "
+                              f"{value!r}") from None
+    if W.shape != (n, n) or not np.all(np.isfinite(W)):
+        raise ConfigError(f"{name} must be a finite ({n}, {n}) matrix, got shape {W.shape}")
+    if not np.allclose(W, W.T, rtol=1e-12, atol=1e-12 * float(np.max(np.abs(W)))):
+        raise ConfigError(f"{name} must be symmetric, got {W.tolist()}")
+    try:
+        np.linalg.cholesky(0.5 * (W + W.T))
+    except np.linalg.LinAlgError:
+        raise ConfigError(f"{name} must be positive definite (eigenvalues "
+                          f"{np.linalg.eigvalsh(W).tolist()})") from None
+    return tuple(tuple(float(v) for v in row) for row in 0.5 * (W + W.T))
+
+
 def _poles_tuple(name: str, value: Any) -> tuple:
     try:
         poles = tuple(complex(p) for p in np.ravel(np.asarray(value)))
@@ -72,9 +104,13 @@ class Config:
         gain_method: "lemma2" (eq. 23) or "polynomial" (characteristic coefficients).
         mu: decay rate of the Lyapunov certificate, 1/s (the paper does not state it).
         p_method: "lyapunov" ((Phi + mu/2 I)^T P + P (Phi + mu/2 I) = -q I) or "eigvec".
-        lyapunov_q: the scale q of Q = q I.
+        lyapunov_q: the scale q of Q = q I (where Q_x, Q_z are not given).
+        Q_x, Q_z: (4, 4) and (2, 2) symmetric positive definite weights Q of the Lyapunov
+            equations (nested tuples; None: q I). The paper leaves P, hence Q, unstated.
     Robust compensator:
-        robust: include -(rho^2/4 eps) P_L^T e. epsilon: eps > 0. rho: (rho1, rho2).
+        robust: include -(rho^2/4 eps) P_L^T e. rho: (rho1, rho2).
+        epsilon: eps > 0, one for both channels, or the pair (eps_x, eps_z) (Theorem 1
+            holds per channel, each with its own eps).
         eq19: "corrected" (default) or "printed" (eq. 19 without its factor sin(theta)).
     Scenario:
         reference: a callable t -> (x*, z*) (default x* = sin t, z* = cos t).
@@ -101,8 +137,10 @@ class Config:
     mu: float = 1.0
     p_method: str = "lyapunov"
     lyapunov_q: float = 1.0
+    Q_x: tuple | None = None
+    Q_z: tuple | None = None
     robust: bool = True
-    epsilon: float = 1e-5
+    epsilon: float | tuple[float, float] = 1e-5
     rho: tuple = (0.2, 0.02)
     eq19: str = "corrected"
     reference: Any = dataclasses.field(default_factory=PaperReference)
@@ -116,7 +154,10 @@ class Config:
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__
-        for name in ("mass", "inertia", "gravity", "mu", "epsilon", "lyapunov_q",
+        set_(self, "epsilon", _epsilon(self.epsilon))
+        for name in ("Q_x", "Q_z"):
+            set_(self, name, _weight(name, getattr(self, name), 4 if name == "Q_x" else 2))
+        for name in ("mass", "inertia", "gravity", "mu", "lyapunov_q",
                      "r1_min", "divergence_limit"):
             set_(self, name, _positive(name, getattr(self, name)))
         if self.plant is not None:
@@ -184,6 +225,16 @@ class Config:
                 raise ConfigTypeError(f"Config has no setting {key!r}{hint} Valid settings: "
                                       f"{', '.join(names)}")
         return dataclasses.replace(self, **changes)
+
+    @property
+    def epsilon_x(self) -> float:
+        """The x-channel's eps."""
+        return self.epsilon if isinstance(self.epsilon, float) else self.epsilon[0]
+
+    @property
+    def epsilon_z(self) -> float:
+        """The z-channel's eps."""
+        return self.epsilon if isinstance(self.epsilon, float) else self.epsilon[1]
 
     @property
     def true_plant(self) -> PlantParams:

@@ -158,6 +158,7 @@ class ChannelGains:
         P: Lyapunov matrix P(A), shape (n, n).
         K: effective feedback row A + (rho^2/4eps) P_L^T when robust, else A.
         rho: bound on the channel's lumped disturbance.
+        epsilon: the channel's compensator parameter eps > 0 (units of V).
     """
 
     poles: Array
@@ -165,13 +166,16 @@ class ChannelGains:
     P: Array
     K: Array
     rho: Array
+    epsilon: Array
 
 
 @pytree_dataclass
 class FASGains:
     """The complete design: both channels plus the certificate parameters mu and eps.
 
-    ``robust`` and ``p_method`` are static metadata.
+    ``epsilon`` is as designed: one value for both channels, or the pair (eps_x, eps_z);
+    each channel's own is ``x.epsilon``, ``z.epsilon``. ``robust`` and ``p_method`` are static
+    metadata.
     """
 
     x: ChannelGains
@@ -183,16 +187,20 @@ class FASGains:
 
     @property
     def bound(self) -> Array:
-        """Theorem 1's corrected ultimate bound on V = e^T P e / 2: eps/mu (e^T P e <= 2 eps/mu)."""
+        """Theorem 1's corrected ultimate bound on V = e^T P e / 2: eps/mu (e^T P e <= 2 eps/mu);
+        a pair (x, z) when the channels have their own eps."""
         return self.epsilon / self.mu
 
 
 def design_channel(poles: ArrayLike, Z: ArrayLike, mu: ArrayLike, epsilon: ArrayLike,
                    rho: ArrayLike, *, robust: bool = True, p_method: str = "lyapunov",
-                   q: ArrayLike = 1.0, gain_method: str = "lemma2") -> ChannelGains:
+                   q: ArrayLike = 1.0, gain_method: str = "lemma2",
+                   Q: ArrayLike | None = None) -> ChannelGains:
     """Design one channel: Lemma 2 gains, P by ``p_method``, and the compensated row K.
 
-    ``poles`` and ``Z`` have shape (n,); ``mu``, ``epsilon``, ``rho`` and ``q`` are scalars.
+    ``poles`` and ``Z`` have shape (n,); ``mu``, ``epsilon``, ``rho`` and ``q`` are scalars;
+    ``Q`` (n, n), symmetric positive definite, is the Lyapunov equation's weight (default
+    ``q I``).
     """
     poles = jnp.asarray(poles)
     F = pole_matrix(poles)
@@ -204,42 +212,50 @@ def design_channel(poles: ArrayLike, Z: ArrayLike, mu: ArrayLike, epsilon: Array
         raise ConfigError(f"gain_method must be one of {GAIN_METHODS}, got {gain_method!r}")
     n = A.shape[0]
     if p_method == "lyapunov":
-        P = lyapunov_P(companion(A), mu, q * jnp.eye(n, dtype=A.dtype))
+        W = q * jnp.eye(n, dtype=A.dtype) if Q is None else jnp.asarray(Q, A.dtype)
+        P = lyapunov_P(companion(A), mu, W)
     elif p_method == "eigvec":
         P = eigvec_P(lemma2_V(Z, F)).astype(A.dtype)
     else:
         raise ConfigError(f"p_method must be one of {P_METHODS}, got {p_method!r}")
     K = A + compensator_gain(P, rho, epsilon) if robust else A
-    return ChannelGains(poles=poles, A=A, P=P, K=K, rho=jnp.asarray(rho, A.dtype))
+    return ChannelGains(poles=poles, A=A, P=P, K=K, rho=jnp.asarray(rho, A.dtype),
+                        epsilon=jnp.asarray(epsilon, A.dtype))
 
 
 def design_gains(x_poles: ArrayLike, z_poles: ArrayLike, *, mu: ArrayLike, epsilon: ArrayLike,
                  rho: Sequence[float] | ArrayLike, robust: bool = True,
                  p_method: str = "lyapunov", q: ArrayLike = 1.0,
                  x_Z: ArrayLike | None = None, z_Z: ArrayLike | None = None,
-                 gain_method: str = "lemma2") -> FASGains:
+                 gain_method: str = "lemma2", Q_x: ArrayLike | None = None,
+                 Q_z: ArrayLike | None = None) -> FASGains:
     """Design both subsystems (traceable: call it inside ``jit``/``grad`` for tuning).
 
     Args:
         x_poles: (4,) the eigenvalues of F1 (x-subsystem II), 1/s.
         z_poles: (2,) the eigenvalues of F2 (z-subsystem I), 1/s.
         mu: decay rate of the Lyapunov certificate (1/s), Condition 1: Re lambda < -mu/2.
-        epsilon: compensator parameter eps > 0 (the ultimate-bound size).
+        epsilon: compensator parameter eps > 0 (the ultimate-bound size): one value for both
+            channels, or (2,) the pair (eps_x, eps_z).
         rho: (2,) (rho1, rho2), bounds of the x- and z-channel lumped disturbances.
         robust: include the compensator term (rho^2/4eps) P_L^T.
-        p_method: "lyapunov" (Q = q I) or "eigvec" (P = V^-T V^-1).
+        p_method: "lyapunov" (Q = q I, or Q_x, Q_z) or "eigvec" (P = V^-T V^-1).
         x_Z, z_Z: (4,) and (2,) Lemma 2's free row Z (default all ones).
         gain_method: "lemma2" (eq. 23) or "polynomial" (characteristic coefficients).
+        Q_x, Q_z: (4, 4) and (2, 2) symmetric positive definite weights of the Lyapunov
+            equations (default q I).
     """
     x_poles = jnp.asarray(x_poles)
     z_poles = jnp.asarray(z_poles)
     rho = jnp.asarray(rho)
     x_Z = jnp.ones(x_poles.shape, x_poles.dtype) if x_Z is None else x_Z
     z_Z = jnp.ones(z_poles.shape, z_poles.dtype) if z_Z is None else z_Z
-    gx = design_channel(x_poles, x_Z, mu, epsilon, rho[0], robust=robust, p_method=p_method,
-                        q=q, gain_method=gain_method)
-    gz = design_channel(z_poles, z_Z, mu, epsilon, rho[1], robust=robust, p_method=p_method,
-                        q=q, gain_method=gain_method)
+    eps = jnp.asarray(epsilon)
+    eps_x, eps_z = (eps, eps) if eps.ndim == 0 else (eps[0], eps[1])
+    gx = design_channel(x_poles, x_Z, mu, eps_x, rho[0], robust=robust, p_method=p_method,
+                        q=q, gain_method=gain_method, Q=Q_x)
+    gz = design_channel(z_poles, z_Z, mu, eps_z, rho[1], robust=robust, p_method=p_method,
+                        q=q, gain_method=gain_method, Q=Q_z)
     dtype = gx.A.dtype
     return FASGains(x=gx, z=gz, mu=jnp.asarray(mu, dtype), epsilon=jnp.asarray(epsilon, dtype),
                     robust=robust, p_method=p_method)
@@ -260,5 +276,7 @@ def design(cfg: Config) -> FASGains:
         gains = design_gains(arr(cfg.x_poles), arr(cfg.z_poles), mu=arr(cfg.mu),
                              epsilon=arr(cfg.epsilon), rho=arr(cfg.rho), robust=cfg.robust,
                              p_method=cfg.p_method, q=arr(cfg.lyapunov_q), x_Z=arr(cfg.x_Z),
-                             z_Z=arr(cfg.z_Z), gain_method=cfg.gain_method)
+                             z_Z=arr(cfg.z_Z), gain_method=cfg.gain_method,
+                             Q_x=None if cfg.Q_x is None else arr(cfg.Q_x),
+                             Q_z=None if cfg.Q_z is None else arr(cfg.Q_z))
         return jax.tree_util.tree_map(np.asarray, gains)

@@ -143,8 +143,10 @@ def _poles_from_json(name: str, values: Any) -> tuple:
     return tuple(out)
 
 
-#: the settings a gains document carries (keys of :func:`gains_from_document`)
-GAINS_KEYS: tuple[str, ...] = ("x_poles", "z_poles", "epsilon", "mu")
+#: the settings a gains document must carry (plus eps: ``epsilon`` or ``epsilon_x`` and
+#: ``epsilon_z``); ``Q_x``, ``Q_z`` may be absent (the identity)
+GAINS_KEYS: tuple[str, ...] = ("x_poles", "z_poles", "mu")
+GAINS_OPTIONAL: tuple[str, ...] = ("epsilon", "epsilon_x", "epsilon_z", "Q_x", "Q_z")
 
 
 def _at(where: str, key: str) -> str:
@@ -152,44 +154,87 @@ def _at(where: str, key: str) -> str:
     return f"{where}: {key}" if " " in where else f"{where}.{key}"
 
 
+def _matrix(where: str, value: Any, n: int) -> tuple:
+    if not (isinstance(value, list) and len(value) == n and
+            all(isinstance(r, list) and len(r) == n for r in value)):
+        raise ConfigError(f"{where} must be a {n} x {n} matrix (a list of {n} rows), got "
+                          f"{value!r}")
+    return tuple(tuple(_real(where, v) for v in row) for row in value)
+
+
 def gains_from_document(doc: Mapping[str, Any], where: str = "gains") -> dict[str, Any]:
     """The :class:`fasjax.Config` settings of a gains document (the JSON of a
-    ``fasjax-gains/1`` file, or the same keys in a spec), every value typed strictly."""
+    ``fasjax-gains/1`` file, or the same keys in a spec), every value typed strictly:
+    ``x_poles``, ``z_poles``, ``mu``, eps as ``epsilon`` or the pair ``epsilon_x``,
+    ``epsilon_z``, and the Lyapunov weights ``Q_x`` (4 x 4), ``Q_z`` (2 x 2) (absent: the
+    identity)."""
     if not isinstance(doc, Mapping):
         raise ConfigTypeError(f"{where} must be a table of gains, got {doc!r}")
     missing = [k for k in GAINS_KEYS if k not in doc]
+    has_pair = "epsilon_x" in doc and "epsilon_z" in doc
+    if "epsilon" not in doc and not has_pair:
+        missing.append("epsilon")
     if missing:
         raise ConfigError(f"{where} needs {', '.join(repr(k) for k in missing)} (a gains "
-                          f"document holds {', '.join(GAINS_KEYS)})")
-    return {"x_poles": _poles_from_json(_at(where, "x_poles"), doc["x_poles"]),
-            "z_poles": _poles_from_json(_at(where, "z_poles"), doc["z_poles"]),
-            "epsilon": _real(_at(where, "epsilon"), doc["epsilon"]),
-            "mu": _real(_at(where, "mu"), doc["mu"])}
+                          f"document holds x_poles, z_poles, mu and epsilon, or epsilon_x and "
+                          f"epsilon_z)")
+    out: dict[str, Any] = {"x_poles": _poles_from_json(_at(where, "x_poles"), doc["x_poles"]),
+                           "z_poles": _poles_from_json(_at(where, "z_poles"), doc["z_poles"]),
+                           "mu": _real(_at(where, "mu"), doc["mu"])}
+    if has_pair:
+        pair = (_real(_at(where, "epsilon_x"), doc["epsilon_x"]),
+                _real(_at(where, "epsilon_z"), doc["epsilon_z"]))
+        if "epsilon" in doc and not (pair[0] == pair[1] == _real(_at(where, "epsilon"),
+                                                                 doc["epsilon"])):
+            raise ConfigError(f"{where}: epsilon = {doc['epsilon']!r} is given beside "
+                              f"epsilon_x, epsilon_z = {pair}; it may only repeat them when "
+                              "they are equal")
+        out["epsilon"] = pair[0] if pair[0] == pair[1] else pair
+    else:
+        out["epsilon"] = _real(_at(where, "epsilon"), doc["epsilon"])
+    for key, n in (("Q_x", 4), ("Q_z", 2)):
+        out[key] = None if doc.get(key) is None else _matrix(_at(where, key), doc[key], n)
+    return out
 
 
-def gains_to_document(settings: Mapping[str, Any]) -> dict[str, Any]:
-    """The JSON form of gain settings (complex poles as [re, im]); refuses non-finite
-    values, which no file could hold and be read back."""
-    doc = {"x_poles": _poles_to_json(settings["x_poles"]),
-           "z_poles": _poles_to_json(settings["z_poles"]),
-           "epsilon": float(settings["epsilon"]), "mu": float(settings["mu"])}
+def gains_to_document(settings: Mapping[str, Any], *, file: bool = False) -> dict[str, Any]:
+    """The JSON form of gain settings: complex poles as [re, im]; eps as ``epsilon`` when
+    the channels share it, else ``epsilon_x``, ``epsilon_z`` (``file``: the file format's
+    form, ``epsilon_x``, ``epsilon_z`` always, ``epsilon`` beside them when equal);
+    ``Q_x``, ``Q_z`` when given. Non-finite values are refused: no file could hold them and
+    be read back."""
+    eps = settings["epsilon"]
+    ex, ez = (float(eps), float(eps)) if np.ndim(eps) == 0 else (float(eps[0]), float(eps[1]))
+    doc: dict[str, Any] = {"x_poles": _poles_to_json(settings["x_poles"]),
+                           "z_poles": _poles_to_json(settings["z_poles"])}
+    if file or ex != ez:
+        doc.update(epsilon_x=ex, epsilon_z=ez)
+    if ex == ez:
+        doc["epsilon"] = ex
+    doc["mu"] = float(settings["mu"])
     values = [v for p in doc["x_poles"] + doc["z_poles"]
-              for v in (p if isinstance(p, list) else [p])] + [doc["epsilon"], doc["mu"]]
+              for v in (p if isinstance(p, list) else [p])] + [ex, ez, doc["mu"]]
+    for key in ("Q_x", "Q_z"):
+        if settings.get(key) is not None:
+            doc[key] = np.asarray(settings[key], float).tolist()
+            values += [v for row in doc[key] for v in row]
     if not all(math.isfinite(v) for v in values):
         raise ConfigError(f"gains must be finite to be saved, got {doc}")
     return doc
 
 
-def save_gains(path: str | os.PathLike, *, x_poles: Any, z_poles: Any, epsilon: float,
-               mu: float, **meta: Any) -> None:
+def save_gains(path: str | os.PathLike, *, x_poles: Any, z_poles: Any, epsilon: Any,
+               mu: float, Q_x: Any = None, Q_z: Any = None, **meta: Any) -> None:
     """Write a tuned-gains file (``fasjax-gains/1``), atomically.
 
-    The file holds the eigenvalues (complex ones as [re, im]), eps and mu, plus any
-    JSON-serialisable metadata (how they were obtained). :func:`load_gains` reads it back.
-    Non-finite values are refused (:class:`~fasjax.errors.ConfigError`).
+    The file holds the eigenvalues (complex ones as [re, im]), eps (one value, or the pair
+    (eps_x, eps_z)), mu and, when given, the Lyapunov weights Q_x (4 x 4) and Q_z (2 x 2),
+    plus any JSON-serialisable metadata (how they were obtained). :func:`load_gains` reads it
+    back. Non-finite values are refused (:class:`~fasjax.errors.ConfigError`).
     """
     doc = {"format": GAINS_FORMAT, **gains_to_document(
-        {"x_poles": x_poles, "z_poles": z_poles, "epsilon": epsilon, "mu": mu}), "meta": meta}
+        {"x_poles": x_poles, "z_poles": z_poles, "epsilon": epsilon, "mu": mu, "Q_x": Q_x,
+         "Q_z": Q_z}, file=True), "meta": meta}
     atomic_write_json(path, doc)
 
 

@@ -82,12 +82,13 @@ def metric_names(diagnostics: str, smooth: bool = False) -> tuple[str, ...]:
 
 
 class Certificate(NamedTuple):
-    """What Theorem 1's check needs: P_x (4x4), P_z (2x2), mu (1/s), eps."""
+    """What Theorem 1's check needs: P_x (4x4), P_z (2x2), mu (1/s), each channel's eps."""
 
     P_x: Array
     P_z: Array
     mu: Array
-    epsilon: Array
+    epsilon_x: Array
+    epsilon_z: Array
 
 
 def lyapunov_value(P: Array, e: Array) -> Array:
@@ -241,7 +242,7 @@ def accumulate(acc: dict[str, Array], ch: Chunk, u_max: Array, cert: Certificate
     mx("V_z_max", V_z)
     last("V_z_final", V_z)
     mx("V_z_tail_max", V_z, wt)
-    env_z = jnp.maximum(theorem1_envelope(V0_z, ch.t, cert.mu, cert.epsilon), floor)
+    env_z = jnp.maximum(theorem1_envelope(V0_z, ch.t, cert.mu, cert.epsilon_z), floor)
     mx("theorem1_ratio_z", V_z / env_z)
     mx("psi_z_max", jnp.abs(ch.psi_z))
     if diagnostics in ("lyapunov", "full"):
@@ -251,7 +252,7 @@ def accumulate(acc: dict[str, Array], ch: Chunk, u_max: Array, cert: Certificate
         mx("V_x_max", V_x, wd)
         last("V_x_final", V_x, wd)
         mx("V_x_tail_max", V_x, wd & ch.tail)
-        env_x = jnp.maximum(theorem1_envelope(V0_x, ch.t, cert.mu, cert.epsilon), floor)
+        env_x = jnp.maximum(theorem1_envelope(V0_x, ch.t, cert.mu, cert.epsilon_x), floor)
         mx("theorem1_ratio_x", V_x / env_x, wd)
         mx("psi_x_max", jnp.abs(ch.psi_x), wd)
     if diagnostics == "full":

@@ -85,7 +85,7 @@ def config_from_setup(setup: Mapping[str, Any], **overrides: Any) -> Config:
     kwargs: dict[str, Any] = {k: v for k, v in setup.items() if k in CONFIG_KEYS}
     kwargs.update(overrides)
     for key in ("x_poles", "z_poles"):
-        if key in kwargs:
+        if isinstance(kwargs.get(key), list):  # the JSON form: complex poles as [re, im]
             kwargs[key] = _poles_from_json(key, kwargs[key])
     for key in ("rho", "u_max"):
         if key in kwargs:

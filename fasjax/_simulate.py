@@ -114,7 +114,8 @@ def make_shared(cfg: Config, dt: Any, *, gains: FASGains | None = None,
     """
     gains = design(cfg) if gains is None else gains
     ctrl = controller_from_gains(cfg, gains) if controller is None else controller
-    cert = Certificate(P_x=gains.x.P, P_z=gains.z.P, mu=gains.mu, epsilon=gains.epsilon)
+    cert = Certificate(P_x=gains.x.P, P_z=gains.z.P, mu=gains.mu, epsilon_x=gains.x.epsilon,
+                       epsilon_z=gains.z.epsilon)
     shared = Shared(controller=ctrl, reference=cfg.reference,
                     disturbance=no_disturbance_if_none(cfg.disturbance), plant=cfg.true_plant,
                     nominal_mass=cfg.mass,

@@ -229,18 +229,16 @@ def worst_trajectory(spec: Mapping[str, Any], case: Mapping[str, Any]) -> Any:
     import jax.numpy as jnp
 
     from .._disturbance import FourierSeries
+    from .._io import gains_from_document
     from .._plant import PlantParams
     from .._setup import config_from_setup
     from .._simulate import simulate
     from ..controllers import get_controller
 
     d = case["disturbance"]
+    gains = {k: v for k, v in case["gains"].items() if k not in ("rho", "robust")}
     cfg = config_from_setup(spec["setup"]).replace(
-        x_poles=tuple(complex(*p) if isinstance(p, list) else p
-                      for p in case["gains"]["x_poles"]),
-        z_poles=tuple(complex(*p) if isinstance(p, list) else p
-                      for p in case["gains"]["z_poles"]),
-        epsilon=case["gains"]["epsilon"], mu=case["gains"]["mu"],
+        **gains_from_document(gains, "worst case gains"),
         disturbance=FourierSeries(frequencies=jnp.asarray(d["frequencies"]),
                                   sin=jnp.asarray(d["sin"]), cos=jnp.asarray(d["cos"]),
                                   bias=jnp.asarray(d["bias"])),

@@ -82,7 +82,8 @@ def make_objective(spec: Mapping[str, Any], cfg: Config, controller: Any,
 
 def _gains_case(cfg: Config) -> dict[str, Any]:
     doc = gains_to_document({"x_poles": cfg.x_poles, "z_poles": cfg.z_poles,
-                             "epsilon": cfg.epsilon, "mu": cfg.mu})
+                             "epsilon": cfg.epsilon, "mu": cfg.mu, "Q_x": cfg.Q_x,
+                             "Q_z": cfg.Q_z}, file=True)
     return {**doc, "rho": list(cfg.rho), "robust": cfg.robust}
 
 

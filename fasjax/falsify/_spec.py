@@ -34,6 +34,7 @@ from collections.abc import Mapping
 from typing import Any
 
 from .. import _spec
+from .._io import gains_from_document
 from .._setup import config_from_setup, normalise_setup
 from .._simulate import steps_for
 from ..controllers import parse_controllers
@@ -189,7 +190,8 @@ def spec_from_dict(doc: Mapping[str, Any], base_dir: str | os.PathLike = ".") ->
     out["options"] = _options(doc.get("options", {}), out["methods"])
     setup = out["setup"]
     out["controllers"] = parse_controllers(doc.get("controllers", ["fas"]), base_dir,
-                                           check=lambda g: config_from_setup(setup, **g))
+                                           check=lambda g: config_from_setup(
+                                               setup, **gains_from_document(g)))
     return out
 
 

@@ -9,6 +9,7 @@ import pathlib
 from collections.abc import Mapping
 from typing import Any
 
+from .._io import gains_from_document
 from .._setup import SETUP_GRID_KEYS, config_from_setup, normalise_setup
 from .._simulate import steps_for
 from .._spec import PRECISIONS, check_keys, number, table, unknown
@@ -29,7 +30,8 @@ from .schema import (
 # ---------------------------------------------------------------------------------------
 # controllers, families, grid
 def _controllers(raw: Any, setup: dict, base_dir: pathlib.Path) -> list[dict[str, Any]]:
-    return parse_controllers(raw, base_dir, check=lambda g: config_from_setup(setup, **g))
+    return parse_controllers(raw, base_dir, check=lambda g: config_from_setup(
+        setup, **gains_from_document(g)))
 
 
 def _families(raw: Any, setup: dict, dt: float) -> dict[str, dict[str, Any]]:
