@@ -167,21 +167,27 @@ def smooth_max_update(m: Array, s: Array, values: Array, mask: Array,
                       p: float) -> tuple[Array, Array]:
     """Fold ``values`` (>= 0, where ``mask``) into a running power mean of exponent ``p``:
     ``m`` is the maximum so far and ``s`` the sum of ``(v/m)^p``, so that nothing overflows
-    whatever the values' scale (the ratios are <= 1)."""
+    whatever the values' scale (the ratios are <= 1). A power is only ever taken of a
+    positive ratio (a zero counts as nothing), so that no derivative of ``0^p`` is formed:
+    under the rollout's fast-math options XLA may write it as ``p x^p / x``."""
     zero = jnp.zeros((), values.dtype)
-    v = jnp.where(mask, values, zero)
+    one = jnp.ones((), values.dtype)
+    pos = mask & (values > 0)
+    v = jnp.where(pos, values, zero)
     m_new = jnp.maximum(m, jnp.max(v))
     safe = jnp.maximum(m_new, jnp.finfo(values.dtype).tiny)
-    scale = jnp.where(m > 0, (m / safe) ** p, zero)
-    s_new = s * scale + jnp.sum(jnp.where(mask, (v / safe) ** p, zero))
+    rm = jnp.where(m > 0, m / safe, one)
+    scale = jnp.where(m > 0, rm ** p, zero)
+    r = jnp.where(pos, v / safe, one)
+    s_new = s * scale + jnp.sum(jnp.where(pos, r ** p, zero))
     return m_new, s_new
 
 
 def smooth_max_value(m: Array, s: Array, n: Array, p: float) -> Array:
     """The power mean ``m (s/n)^(1/p) = (mean v^p)^(1/p)`` of the values folded so far: below
     their maximum, equal to it when all are equal, and tending to it as ``p`` grows."""
-    safe = jnp.maximum(s / jnp.maximum(n, jnp.ones_like(n)), jnp.finfo(s.dtype).tiny)
-    return jnp.where(s > 0, m * safe ** (1.0 / p), jnp.zeros_like(m))
+    mean = jnp.where(s > 0, s / jnp.maximum(n, jnp.ones_like(n)), jnp.ones_like(s))
+    return jnp.where(s > 0, m * mean ** (1.0 / p), jnp.zeros_like(m))
 
 
 def accumulate(acc: dict[str, Array], ch: Chunk, u_max: Array, cert: Certificate,

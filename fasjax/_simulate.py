@@ -218,8 +218,14 @@ def rollout(shared: Shared, scen: Scenario, options: Options,
 
 
 def _options(cfg: Config, dt: float, t_final: float, save_every: int, diagnostics: str,
-             block: int, keep: bool, diagnostics_every: int = 1) -> Options:
+             block: int, keep: bool, diagnostics_every: int = 1,
+             t_settle: float | None = None) -> Options:
     n = steps_for(t_final, dt)
+    tail = -1
+    if t_settle is not None:
+        tail = steps_for(t_settle, dt, name="t_settle")
+        if tail >= n:
+            raise ConfigError(f"t_settle = {t_settle} s must be below t_final = {t_final} s")
     if diagnostics not in DIAGNOSTICS:
         raise ConfigError(f"diagnostics must be one of {DIAGNOSTICS}, got {diagnostics!r}")
     if not isinstance(save_every, int | np.integer) or save_every < 1:
@@ -234,12 +240,12 @@ def _options(cfg: Config, dt: float, t_final: float, save_every: int, diagnostic
     return Options(n_steps=n, save_every=int(save_every) if keep else 0,
                    control_every=control_steps(cfg, dt), saturate=cfg.saturate,
                    diagnostics=diagnostics, block=int(block),
-                   diagnostics_every=int(diagnostics_every))
+                   diagnostics_every=int(diagnostics_every), tail_start=tail)
 
 
 def simulate(cfg: Config, x0: Any, t_final: float = 20.0, dt: float = 1e-3, *,
              save_every: int = 1, controller: Any = None, diagnostics: str = "full",
-             dtype: Any = None) -> SimulationResult:
+             dtype: Any = None, t_settle: float | None = None) -> SimulationResult:
     """Simulate one closed-loop trajectory from ``x0`` (6,) over ``[0, t_final]`` s.
 
     Args:
@@ -251,13 +257,16 @@ def simulate(cfg: Config, x0: Any, t_final: float = 20.0, dt: float = 1e-3, *,
         controller: another controller with the :class:`fasjax.Controller` interface.
         diagnostics: "basic", "lyapunov" or "full" (see :class:`fasjax.Options`).
         dtype: float32 or float64 (default: float64 only if x64 is on and x0 is float64).
+        t_settle: s, where the ``*_tail`` metrics' post-transient window begins (default:
+            half the horizon).
     """
     x0a = np.asarray(x0, dtype=float)
     if x0a.shape != (6,):
         raise ConfigError(f"x0 must have shape (6,), got {x0a.shape}")
     check_initial_states(x0a, cfg.theta_limit)
     dtype = resolve_dtype(x0, dtype)
-    opts = _options(cfg, dt, t_final, save_every, diagnostics, 1, keep=True)
+    opts = _options(cfg, dt, t_final, save_every, diagnostics, 1, keep=True,
+                    t_settle=t_settle)
     shared = make_shared(cfg, dt, controller=controller, dtype=dtype)
     scen = make_scenarios(cfg, x0a[None], dtype=dtype)
     metrics, traj = rollout(shared, scen, opts, devices=(jax.local_devices()[0],))
@@ -284,7 +293,8 @@ def simulate_batch(cfg: Config, x0s: Any, disturbances: Any = None, *, t_final: 
                    dt: float = 1e-3, plants: Any = None, sensors: Any = None,
                    controller: Any = None, metrics_only: bool = True, save_every: int = 1,
                    diagnostics: str = "lyapunov", diagnostics_every: int = 1,
-                   block: int = 2048, devices: Any = None, dtype: Any = None) -> BatchResult:
+                   block: int = 2048, devices: Any = None, dtype: Any = None,
+                   t_settle: float | None = None) -> BatchResult:
     """Simulate a batch of closed loops, one per row of ``x0s`` (B, 6).
 
     The batch is sharded over ``devices`` (default: all local devices; on the CPU set
@@ -300,11 +310,13 @@ def simulate_batch(cfg: Config, x0s: Any, disturbances: Any = None, *, t_final: 
         diagnostics_every: evaluate the "lyapunov"/"full" diagnostics every n-th step only
             (the V_x, Theorem 1 x-ratio, psi_x and phi_x metrics become maxima over that grid);
             n = 10 makes "lyapunov" cost little more than "basic".
+        t_settle: s, where the ``*_tail`` metrics' post-transient window begins (default:
+            half the horizon).
     """
     x0a = np.asarray(x0s, dtype=float)
     dtype = resolve_dtype(x0s, dtype)
     opts = _options(cfg, dt, t_final, save_every, diagnostics, block, keep=not metrics_only,
-                    diagnostics_every=diagnostics_every)
+                    diagnostics_every=diagnostics_every, t_settle=t_settle)
     shared = make_shared(cfg, dt, controller=controller, dtype=dtype)
     scen = make_scenarios(cfg, x0a, disturbances, plants=plants, sensors=sensors, dtype=dtype)
     metrics, traj = rollout(shared, scen, opts, devices=devices)

@@ -12,7 +12,7 @@ def _spec(params=None):
         "params": dict(params or {}, epsilon=1e-5),
         "simulation": {"t_final": 0.4, "dt": 0.004, "control_period": 0.004,
                        "precision": "float64"},
-        "train": {"batch": 3, "seed": 5},
+        "train": {"batch": 3, "seed": 5}, "scenarios": {"on_reference": 0.0},
         "loss": {"weights": {"ise": 1.0, "input_excess": 1.0, "max_error": 0.1}}})
 
 

@@ -18,6 +18,8 @@ from tuning import baseline, checkpoint, optimize
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = """
+[params]
+per_channel_epsilon = false
 [simulation]
 t_final = 0.2
 [train]

@@ -1,14 +1,16 @@
-"""Gradient-based tuning of the FAS controller's eigenvalues, eps and (optionally) mu.
+"""Gradient-based tuning of the FAS controller's design: eigenvalues, eps per channel, mu and
+the Lyapunov weights Q_x, Q_z, with Condition 1 kept by construction.
 
-The tuned parameters are an unconstrained vector mapped onto gains that satisfy Condition 1
-by construction (:class:`PoleMap`); the loss is the mean over a batch of sampled scenarios
-of composable terms (:mod:`tuning.losses`) computed from differentiable rollouts; optax
-descends it with checkpoints (:func:`train`); :func:`tune` runs the whole job of
-``fasjax tune``: training, derivative-free baselines, comparison with the paper's gains,
-plots. See ``docs/readme_tuning.md``.
+The tuned parameters are an unconstrained vector mapped onto designs that satisfy Condition 1
+(:class:`PoleMap`); the objective is the mean over a batch of sampled scenarios of composable
+loss terms (:mod:`tuning.losses`) computed from differentiable rollouts, with the input bound
+as an augmented-Lagrangian constraint; optax descends it with checkpoints (:func:`train`);
+:mod:`tuning.race` races it against CMA-ES and a (1+1)-ES at the same budget;
+:mod:`tuning.robust` tunes against worst cases found by :mod:`fasjax.falsify`; :func:`tune`
+runs the whole job of ``fasjax tune``.
 """
 
-from . import losses
+from . import losses, race, robust
 from .baseline import cma_es, random_search, run_baseline
 from .checkpoint import TrainState
 from .optimize import OPTIMIZERS, SCHEDULES, NonFiniteError, make_optimizer, train
@@ -18,8 +20,8 @@ from .run import TuneResult, tune
 from .spec import Spec, load_spec, spec_from_dict, spec_hash
 
 __all__ = [
-    "losses", "cma_es", "random_search", "run_baseline", "TrainState", "OPTIMIZERS",
-    "SCHEDULES", "NonFiniteError", "make_optimizer", "train", "PoleMap", "Problem",
-    "base_config", "build_problem", "sample_batch", "TuneResult", "tune", "Spec",
+    "losses", "race", "robust", "cma_es", "random_search", "run_baseline", "TrainState",
+    "OPTIMIZERS", "SCHEDULES", "NonFiniteError", "make_optimizer", "train", "PoleMap",
+    "Problem", "base_config", "build_problem", "sample_batch", "TuneResult", "tune", "Spec",
     "load_spec", "spec_from_dict", "spec_hash",
 ]

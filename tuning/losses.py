@@ -22,11 +22,17 @@ from fasjax.errors import SpecError, SpecTypeError
 
 
 class Context(NamedTuple):
-    """What terms may need besides the metrics: u_max = (|u1|, |u2|) bounds (m/s^2, rad/s^2)
-    and the hover thrust per rotor m g / 2 (N), the scale of the thrust penalty."""
+    """What terms may need besides the metrics: u_max = (|u1|, |u2|) bounds (m/s^2, rad/s^2);
+    the hover thrust per rotor m g / 2 (N), the scale of the thrust penalty; the error scale
+    (m) that normalises the tracking terms; each trajectory's squared initial tracking error
+    (B,) (m^2); and the factor ``N^(1/p)`` that turns the smooth input peaks (power means
+    over N samples) into upper bounds of the peaks."""
 
     u_max: tuple[float, float] = (50.0, 50.0)
     hover_thrust: float = 4.9
+    error_scale: float = 0.01
+    initial_error_sq: Any = 0.0
+    peak_factor: float = 1.0
 
 
 class Term(NamedTuple):
@@ -54,6 +60,25 @@ def ise(weight: float = 1.0) -> Term:
     of x and z divided by the horizon."""
     return Term("ise", float(weight),
                 lambda m, c: _f(m, "rms_ex") ** 2 + _f(m, "rms_ez") ** 2)
+
+
+def tail_rms(weight: float = 1.0) -> Term:
+    """The post-transient tracking error, normalised: ``(rms_ex_tail^2 + rms_ez_tail^2) /
+    error_scale^2`` over [t_settle, T] (dimensionless: 1 for a 1 cm RMS at the default
+    scale). What disturbance rejection and steady tracking cost."""
+    def fn(m: Mapping[str, Array], c: Context) -> Array:
+        return (_f(m, "rms_ex_tail") ** 2 + _f(m, "rms_ez_tail") ** 2) / c.error_scale ** 2
+    return Term("tail_rms", float(weight), fn)
+
+
+def transient(weight: float = 1.0) -> Term:
+    """The tracking error over the whole horizon relative to where the trajectory started:
+    ``(rms_ex^2 + rms_ez^2) / (e0^2 + error_scale^2)`` with e0 the initial tracking error, so
+    that a start 1 m off the reference and a start on it weigh alike (dimensionless)."""
+    def fn(m: Mapping[str, Array], c: Context) -> Array:
+        scale = jnp.asarray(c.initial_error_sq) + c.error_scale ** 2
+        return (_f(m, "rms_ex") ** 2 + _f(m, "rms_ez") ** 2) / scale
+    return Term("transient", float(weight), fn)
 
 
 def tail_ise(weight: float = 1.0) -> Term:
@@ -97,9 +122,27 @@ def failure(weight: float = 10.0) -> Term:
 
 #: every term by name (the spec's [loss] table names them)
 TERMS: dict[str, Callable[[float], Term]] = {
-    "ise": ise, "tail_ise": tail_ise, "max_error": max_error, "input_excess": input_excess,
-    "negative_thrust": negative_thrust, "failure": failure,
+    "tail_rms": tail_rms, "transient": transient, "ise": ise, "tail_ise": tail_ise,
+    "max_error": max_error, "input_excess": input_excess, "negative_thrust": negative_thrust,
+    "failure": failure,
 }
+
+
+def input_bound_excess(metrics: Mapping[str, Array], ctx: Context) -> Array:
+    """The input-bound constraint g <= 0 per trajectory: ``max(P1/u1_max, P2/u2_max) - 1``
+    with P the smooth peaks scaled to upper bounds of the peaks (``peak_factor``), so that
+    g <= 0 guarantees |u1| <= u1_max and |u2| <= u2_max at every sample."""
+    p1 = _f(metrics, "smooth_peak_u1") * ctx.peak_factor / ctx.u_max[0]
+    p2 = _f(metrics, "smooth_peak_u2") * ctx.peak_factor / ctx.u_max[1]
+    return jnp.maximum(p1, p2) - 1.0
+
+
+def augmented_lagrangian(g: Array, multipliers: Array, rho: float) -> Array:
+    """The Powell-Hestenes-Rockafellar term of the constraints g_i <= 0, averaged:
+    ``mean((max(0, lambda_i + rho g_i)^2 - lambda_i^2) / (2 rho))``; with every multiplier 0
+    it is the quadratic penalty ``rho/2 mean(max(0, g_i)^2)``."""
+    lam = jnp.asarray(multipliers, g.dtype)
+    return jnp.mean((_relu(lam + rho * g) ** 2 - lam ** 2) / (2.0 * rho))
 REDUCTIONS: tuple[str, ...] = ("mean", "smooth_max")
 
 

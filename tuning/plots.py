@@ -74,24 +74,31 @@ def eigenvalue_figure(history: Mapping[str, Sequence[float]]) -> Any:
     return fig
 
 
-def baseline_figure(curves: Mapping[str, tuple[Sequence[float], Sequence[float]]]) -> Any:
-    """Best loss so far against the number of trajectory rollouts, one curve per method."""
+def baseline_figure(curves: Mapping[str, tuple[Sequence[float], Sequence[float],
+                                             Sequence[float]]]) -> Any:
+    """Best training merit so far against the rollouts spent (left) and the wall time
+    (right), one curve per method: ``curves[name] = (rollouts, seconds, merit)``."""
     plt = _plt()
-    fig, ax = plt.subplots(figsize=(6.4, 4.0))
-    for name, (rollouts, values) in curves.items():
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.0), sharey=True)
+    for name, (rollouts, seconds, values) in curves.items():
         best = np.minimum.accumulate(np.asarray(values, float))
-        ax.semilogy(rollouts, best, lw=1.8, label=name)
-    ax.set_xlabel("trajectory rollouts (a gradient of a batch of B counts as B)")
-    ax.set_ylabel("best training loss so far")
-    ax.set_title("Gradient descent against derivative-free search")
-    ax.grid(True, which="both", alpha=0.3)
-    ax.legend()
+        axes[0].semilogy(rollouts, best, lw=1.8, label=name)
+        axes[1].semilogy(seconds, best, lw=1.8, label=name)
+    axes[0].set_xlabel("trajectory rollouts (a gradient counted at its measured cost)")
+    axes[1].set_xlabel("wall time (s)")
+    axes[0].set_ylabel("best training merit so far (loss + penalty)")
+    for ax in axes:
+        ax.set_xscale("log")
+        ax.grid(True, which="both", alpha=0.3)
+    axes[1].legend(loc="upper right", fontsize=8)
+    fig.suptitle("Gradient descent against derivative-free search, same budget")
     fig.tight_layout()
     return fig
 
 
 def save_all(out: pathlib.Path, history: Mapping[str, Sequence[float]],
-             curves: Mapping[str, tuple[Sequence[float], Sequence[float]]] | None) -> list[str]:
+             curves: Mapping[str, tuple[Sequence[float], Sequence[float], Sequence[float]]]
+             | None) -> list[str]:
     """Write loss.png, eigenvalues.png (and baseline.png); returns the file names."""
     plt = _plt()
     names = []

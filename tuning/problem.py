@@ -1,14 +1,21 @@
 """The tuning problem: sampled batches, the differentiable loss of theta, and its gradient.
 
-Data flow (one way): theta -> (poles, eps, mu) (:class:`tuning.params.PoleMap`) ->
-``fasjax.design_gains`` (Lemma 2, P, compensator) -> ``fasjax.make_shared`` ->
-``fasjax.rollout`` (sample-and-hold control, RK4) -> metrics -> :class:`tuning.losses.Loss`.
+Data flow (one way): theta -> design (poles, eps per channel, mu, Q_x, Q_z;
+:class:`tuning.params.PoleMap`) -> ``fasjax.design_gains`` (Lemma 2, P, compensator) ->
+``fasjax.make_shared`` -> ``fasjax.rollout`` (sample-and-hold control, RK4) -> metrics ->
+:class:`tuning.losses.Loss` and the input-bound constraint.
+
+The objective is ``f(theta) + C(theta; lambda)``: ``f`` the weighted loss terms (mean over the
+batch) and ``C`` the augmented-Lagrangian term of the constraints ``g_i <= 0`` (one per
+trajectory: its smooth input peak, an upper bound of the peak, below the bound), with the
+multipliers ``lambda`` an input (all zeros: the quadratic penalty).
 
 Gradient modes:
     "forward": ``jax.jacfwd`` over theta (one tangent per parameter, no extra memory);
     "forward_K": ``jax.jacfwd`` over the 6 effective feedback gains K (= A + (rho^2/4eps) P_L^T),
-        chained with the Jacobian dK/dtheta of the gain design. Exact for every loss term here,
-        since none reads the Lyapunov certificate (P enters the closed loop only through K);
+        chained with the Jacobian dK/dtheta of the gain design. Exact for every loss term and
+        the constraint, since none reads the Lyapunov certificate (P, eps, mu and Q enter the
+        closed loop only through K); it costs the same whatever the number of parameters;
     "reverse": ``jax.value_and_grad`` with ``jax.checkpoint`` around each chunk of steps.
 """
 
@@ -26,6 +33,7 @@ from jax import Array
 
 import fasjax as fj
 from fasjax import families
+from fasjax._reference import state_on_reference
 from fasjax._rollout import CPU_COMPILER_OPTIONS
 from fasjax.errors import ConfigError, SpecError
 
@@ -36,27 +44,37 @@ from .spec import Spec
 
 def base_config(spec: Spec) -> fj.Config:
     """The fixed part of the closed loop (nominal model, reference, design choices, control
-    period), with the spec's starting gains. Raises the core's ValueError if the starting
+    period), with the spec's starting gains. Raises the core's error if the starting
     eigenvalues break Condition 1 or eps <= 0."""
     d, p, s = spec.design, spec.params, spec.simulation
     return fj.paper_setup(
-        x_poles=p.x_poles, z_poles=p.z_poles, epsilon=p.epsilon, mu=d.mu, rho=d.rho,
-        robust=d.robust, p_method=d.p_method, control_period=s.control_period,
+        x_poles=p.x_poles, z_poles=p.z_poles, epsilon=start_epsilon(spec), mu=d.mu,
+        rho=d.rho, robust=d.robust, p_method=d.p_method, control_period=s.control_period,
         saturate=s.saturate)
+
+
+def start_epsilon(spec: Spec) -> Any:
+    """The starting eps: one value, or the pair (eps_x, eps_z) where either is given."""
+    p = spec.params
+    ex = p.epsilon if p.epsilon_x is None else p.epsilon_x
+    ez = p.epsilon if p.epsilon_z is None else p.epsilon_z
+    return ex if ex == ez else (ex, ez)
 
 
 def pole_map(spec: Spec) -> tuple[PoleMap, np.ndarray]:
     """The parametrisation of the spec and the starting theta (validated)."""
     p = spec.params
     return PoleMap.from_start(
-        p.x_poles, p.z_poles, p.epsilon, spec.design.mu, x_form=p.x_form, z_form=p.z_form,
-        gap_map=p.gap_map, margin=p.margin, min_gap=p.min_gap, tune_epsilon=p.tune_epsilon,
-        tune_mu=p.tune_mu)
+        p.x_poles, p.z_poles, start_epsilon(spec), spec.design.mu, x_form=p.x_form,
+        z_form=p.z_form, gap_map=p.gap_map, margin=p.margin, min_gap=p.min_gap,
+        tune_epsilon=p.tune_epsilon, tune_mu=p.tune_mu,
+        per_channel_epsilon=p.per_channel_epsilon, tune_Q=p.tune_Q)
 
 
 def sample_batch(spec: Spec, seed: int, n: int) -> tuple[np.ndarray, Any, Any]:
     """``(x0s (n, 6), disturbances, plants)`` drawn with ``seed`` from the spec's
-    distributions by the samplers of :mod:`fasjax.families`."""
+    distributions by the samplers of :mod:`fasjax.families`; the first ``on_reference``
+    fraction of the batch starts exactly on the reference."""
     sc = spec.scenarios
     with jax.enable_x64(True):  # the same draws whatever the caller's precision
         k = jax.random.split(jax.random.PRNGKey(seed), 5)
@@ -68,22 +86,35 @@ def sample_batch(spec: Spec, seed: int, n: int) -> tuple[np.ndarray, Any, Any]:
                                   duration=sc.gust_duration, size=sc.gust_size),
             families.sample_biases(k[3], n, size=sc.bias_size)))
         plants = families.sample_plants(k[4], n, mass=sc.mass, inertia=sc.inertia)
+    n_on = int(round(sc.on_reference * n))
+    if n_on:
+        x0s = np.array(x0s)
+        x0s[:n_on] = state_on_reference(fj.PaperReference(), base_config(spec).gravity)
     return x0s, dist, plants
 
 
+def initial_errors(x0s: np.ndarray) -> np.ndarray:
+    """(B,) squared initial tracking errors (x - x*)^2 + (z - z*)^2 at t = 0 (m^2)."""
+    x0s = np.asarray(x0s, float)
+    return (x0s[:, 0] - math.sin(0.0)) ** 2 + (x0s[:, 1] - math.cos(0.0)) ** 2
+
+
 def make_loss(spec: Spec) -> losses.Loss:
-    """The spec's loss (unknown term names raise ValueError with the nearest name)."""
+    """The spec's loss (unknown term names raise SpecError with the nearest name)."""
     return losses.from_weights(spec.loss.weights, spec.loss.reduce, spec.loss.temperature)
 
 
 @dataclasses.dataclass
 class Problem:
-    """The loss over one batch as a function of theta, with its gradient.
+    """The objective over one batch as a function of theta, with its gradient.
 
     Attributes:
         spec: the tuning spec. cfg: the fixed closed-loop setup. pmap: the parametrisation.
         theta0: the starting parameters. loss: the loss. scen: the batch (a Scenario).
-        batch: its size.
+        batch: its size. e0: (B,) squared initial errors. mode: the gradient mode.
+        multipliers: (B,) the augmented Lagrangian's multipliers (zeros: the quadratic
+            penalty).
+        last_excess: the constraint values g (B,) of the last gradient call.
     """
 
     spec: Spec
@@ -93,62 +124,106 @@ class Problem:
     loss: losses.Loss
     scen: Any
     batch: int
+    e0: np.ndarray
     mode: str = "forward_K"
+    multipliers: np.ndarray | None = None
+    last_excess: np.ndarray | None = None
     _value: Callable | None = None
     _grad: dict[str, Callable] = dataclasses.field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if self.multipliers is None:
+            self.multipliers = np.zeros(self.batch)
 
     @property
     def dtype(self) -> Any:
         return np.dtype(self.spec.simulation.precision)
 
+    @property
+    def constrained(self) -> bool:
+        return self.spec.constraint.input_bound != "none"
+
     def options(self) -> fj.Options:
         s = self.spec.simulation
         n = fj.steps_for(s.t_final, s.dt)
         every = fj.steps_for(s.control_period, s.dt, name="control_period")
+        tail = -1 if s.t_settle is None else fj.steps_for(s.t_settle, s.dt, name="t_settle")
         return fj.Options(n_steps=n, control_every=every, saturate=s.saturate,
-                          diagnostics="basic", block=s.block)
+                          diagnostics="basic", block=s.block, tail_start=tail,
+                          smooth_p=self.spec.constraint.smooth_p)
 
-    def context(self) -> losses.Context:
-        return losses.Context(u_max=tuple(self.cfg.u_max),
-                              hover_thrust=0.5 * self.cfg.mass * self.cfg.gravity)
+    def context(self, e0: Any = None) -> losses.Context:
+        opts = self.options()
+        return losses.Context(
+            u_max=tuple(self.cfg.u_max), hover_thrust=0.5 * self.cfg.mass * self.cfg.gravity,
+            error_scale=self.spec.loss.error_scale,
+            initial_error_sq=self.e0 if e0 is None else e0,
+            peak_factor=float((opts.n_steps + 1) ** (1.0 / opts.smooth_p)))
 
     # ---- pieces ----------------------------------------------------------------------
     def gains(self, theta: Array) -> Any:
         """Traced design: theta -> FASGains (float64 when x64 is on)."""
-        xp, zp, eps, mu = self.pmap.unpack(theta)
-        d = self.spec.design
-        return fj.design_gains(xp, zp, mu=mu, epsilon=eps, rho=jnp.asarray(d.rho),
-                               robust=d.robust, p_method=d.p_method)
+        d = self.pmap.design(theta)
+        s = self.spec.design
+        return fj.design_gains(d.x_poles, d.z_poles, mu=d.mu, epsilon=d.epsilon,
+                               rho=jnp.asarray(s.rho), robust=s.robust, p_method=s.p_method,
+                               Q_x=d.Q_x, Q_z=d.Q_z)
 
     def feedback_gains(self, theta: Array) -> Array:
         """The 6 effective feedback gains (K_x, K_z) at theta (traceable)."""
         g = self.gains(theta)
         return jnp.concatenate([g.x.K, g.z.K])
 
-    def _loss_of_gains(self, gains: Any, scen: Any) -> tuple[Array, dict]:
+    def objective(self, metrics: dict, lam: Array, ctx: losses.Context
+                  ) -> tuple[Array, dict, Array]:
+        """``(value, parts, g)`` from a rollout's metrics: the loss, plus the constraint's
+        augmented-Lagrangian term with multipliers ``lam``; the parts (batch means) include
+        ``objective`` (the loss terms alone), ``penalty`` (the quadratic penalty, lambda = 0)
+        and ``violation`` (the largest relative excess of an input peak over its bound)."""
+        value, parts = self.loss(metrics, ctx)
+        parts = dict(parts, objective=value)
+        g = losses.input_bound_excess(metrics, ctx)
+        if self.constrained:
+            rho = self.spec.constraint.rho
+            term = losses.augmented_lagrangian(g, lam, rho)
+            parts["penalty"] = losses.augmented_lagrangian(g, jnp.zeros_like(g), rho)
+            parts["constraint"] = term
+            value = value + term
+        exact = jnp.maximum(metrics["peak_u1"] / ctx.u_max[0], metrics["peak_u2"] / ctx.u_max[1])
+        parts["violation"] = jnp.max(jnp.maximum(exact - 1.0, jnp.zeros_like(exact)))
+        return value, parts, g
+
+    def _loss_of_gains(self, gains: Any, scen: Any, lam: Array) -> tuple[Array, tuple]:
         shared = fj.make_shared(self.cfg, self.spec.simulation.dt, gains=gains,
                                 dtype=self.dtype)
         metrics, _ = fj.rollout(shared, scen, self.options())
-        value, parts = self.loss(metrics, self.context())
-        return value, parts
+        value, parts, g = self.objective(metrics, lam, self.context())
+        return value, (parts, g)
 
-    def _loss_of_theta(self, theta: Array, scen: Any) -> tuple:
-        return self._loss_of_gains(self.gains(theta), scen)
+    def _loss_of_theta(self, theta: Array, scen: Any, lam: Array) -> tuple:
+        return self._loss_of_gains(self.gains(theta), scen, lam)
 
     # ---- public ----------------------------------------------------------------------
-    def value(self, theta: Any) -> tuple[float, dict[str, float]]:
-        """The loss at theta (forward rollout only) and its parts."""
+    def _lam(self, multipliers: Any) -> Array:
+        m = self.multipliers if multipliers is None else multipliers
+        return jnp.asarray(np.asarray(m, np.float64), jnp.float64)
+
+    def value(self, theta: Any, multipliers: Any = None) -> tuple[float, dict[str, float]]:
+        """The objective at theta (forward rollout only) and its parts; ``multipliers``
+        default to the problem's."""
         with jax.enable_x64(True):
             if self._value is None:
-                self._value = jax.jit(lambda th, sc: self._loss_of_theta(th, sc),
+                self._value = jax.jit(lambda th, sc, lam: self._loss_of_theta(th, sc, lam),
                                       compiler_options=CPU_COMPILER_OPTIONS)
-            v, parts = self._value(jnp.asarray(theta, jnp.float64), self.scen)
+            v, (parts, _) = self._value(jnp.asarray(theta, jnp.float64), self.scen,
+                                        self._lam(multipliers))
         return float(v), {k: float(a) for k, a in parts.items()}
 
     def value_and_grad(self, theta: Any,
                        mode: str | None = None) -> tuple[float, np.ndarray, dict[str, float]]:
-        """The loss, its gradient with respect to theta (numpy float64) and its parts;
-        ``mode`` overrides the problem's gradient mode."""
+        """The objective, its gradient with respect to theta (numpy float64) and its parts
+        (the constraint values g land in :attr:`last_excess`); ``mode`` overrides the
+        problem's gradient mode."""
         mode = self.mode if mode is None else mode
         with jax.enable_x64(True):
             if mode not in self._grad:
@@ -156,27 +231,29 @@ class Problem:
                 # apply to the whole differentiated program
                 self._grad[mode] = jax.jit(self._grad_fn(mode),
                                            compiler_options=CPU_COMPILER_OPTIONS)
-            v, g, parts = self._grad[mode](jnp.asarray(theta, jnp.float64), self.scen)
+            v, g, (parts, excess) = self._grad[mode](jnp.asarray(theta, jnp.float64),
+                                                     self.scen, self._lam(None))
+        self.last_excess = np.asarray(excess, np.float64)
         return float(v), np.asarray(g, dtype=np.float64), {k: float(a) for k, a in
                                                            parts.items()}
 
     def _grad_fn(self, mode: str) -> Callable:
         if mode == "forward":
-            def fwd(theta: Array, scen: Any) -> tuple:
+            def fwd(theta: Array, scen: Any, lam: Array) -> tuple:
                 def f(th: Array) -> tuple:
-                    v, parts = self._loss_of_theta(th, scen)
-                    return v, (v, parts)
-                g, (v, parts) = jax.jacfwd(f, has_aux=True)(theta)
-                return v, g, parts
+                    v, aux = self._loss_of_theta(th, scen, lam)
+                    return v, (v, aux)
+                g, (v, aux) = jax.jacfwd(f, has_aux=True)(theta)
+                return v, g, aux
             return fwd
         if mode == "reverse":
-            def rev(theta: Array, scen: Any) -> tuple:
-                (v, parts), g = jax.value_and_grad(
-                    lambda th: self._loss_of_theta(th, scen), has_aux=True)(theta)
-                return v, g, parts
+            def rev(theta: Array, scen: Any, lam: Array) -> tuple:
+                (v, aux), g = jax.value_and_grad(
+                    lambda th: self._loss_of_theta(th, scen, lam), has_aux=True)(theta)
+                return v, g, aux
             return rev
         if mode == "forward_K":
-            def fwd_k(theta: Array, scen: Any) -> tuple:
+            def fwd_k(theta: Array, scen: Any, lam: Array) -> tuple:
                 g0 = jax.lax.stop_gradient(self.gains(theta))
                 K0 = jnp.concatenate([g0.x.K, g0.z.K])
 
@@ -184,19 +261,19 @@ class Problem:
                     gk = dataclasses.replace(
                         g0, x=dataclasses.replace(g0.x, K=K[:4]),
                         z=dataclasses.replace(g0.z, K=K[4:]))
-                    v, parts = self._loss_of_gains(gk, scen)
-                    return v, (v, parts)
+                    v, aux = self._loss_of_gains(gk, scen, lam)
+                    return v, (v, aux)
 
-                dl_dK, (v, parts) = jax.jacfwd(f, has_aux=True)(K0)
+                dl_dK, (v, aux) = jax.jacfwd(f, has_aux=True)(K0)
                 dK = jax.jacfwd(self.feedback_gains)(theta)
-                return v, dl_dK @ dK, parts
+                return v, dl_dK @ dK, aux
             return fwd_k
         raise SpecError(f"gradient mode must be one of forward, forward_K, reverse; got "
-                         f"{mode!r}")
+                        f"{mode!r}")
 
     def check(self, theta: Any) -> fj.Config:
-        """The core's validation of the gains at theta (Condition 1, distinct eigenvalues,
-        det V != 0, eps > 0): the Config, or ValueError."""
+        """The core's validation of the design at theta (Condition 1, distinct eigenvalues,
+        det V != 0, eps > 0, Q positive definite): the Config, or a ConfigError."""
         values = self.pmap.values(theta)
         if not all(math.isfinite(abs(v)) for v in values["x_poles"] + values["z_poles"]):
             raise ConfigError(f"non-finite eigenvalues {values}")
@@ -217,6 +294,7 @@ def build_problem(spec: Spec, *, seed: int | None = None, batch: int | None = No
         scen = fj.make_scenarios(cfg, x0s, dist, plants=plants,
                                  dtype=np.dtype(spec.simulation.precision))
     prob = Problem(spec=spec, cfg=cfg, pmap=pmap, theta0=theta0, loss=loss, scen=scen,
-                   batch=batch, mode=spec.gradient.mode if mode is None else mode)
-    prob.options()  # validates t_final, dt and control_period as multiples
+                   batch=batch, e0=initial_errors(x0s),
+                   mode=spec.gradient.mode if mode is None else mode)
+    prob.options()  # validates t_final, dt, t_settle and control_period as multiples
     return prob

@@ -30,25 +30,32 @@ class Design:
 
 @dataclasses.dataclass(frozen=True)
 class Params:
-    """The starting point and the parametrisation (see :class:`tuning.params.PoleMap`)."""
+    """The starting point and the parametrisation (see :class:`tuning.params.PoleMap`):
+    eigenvalues (1/s), eps (one, or ``epsilon_x``/``epsilon_z`` per channel), which parts of
+    the design are tuned, the gap function and the margins (1/s)."""
 
     x_poles: tuple = PRINTED_X_POLES
     z_poles: tuple = PRINTED_Z_POLES
     epsilon: float = 1e-5
+    epsilon_x: Any = None
+    epsilon_z: Any = None
     x_form: str = "real"
     z_form: str = "real"
-    gap_map: str = "log"
+    gap_map: str = "abs"
     margin: float = 0.05
     min_gap: float = 0.05
     tune_epsilon: bool = True
-    tune_mu: bool = False
+    per_channel_epsilon: bool = True
+    tune_mu: bool = True
+    tune_Q: bool = True
 
 
 @dataclasses.dataclass(frozen=True)
 class Simulation:
     """Rollouts: horizon t_final (s), RK4 step dt (s), sample-and-hold control_period (s, a
     multiple of dt), precision ("float32" or "float64"), input saturation, trajectories per
-    block."""
+    block, and t_settle (s): where the post-transient window [t_settle, t_final] begins
+    (default: half the horizon)."""
 
     t_final: float = 10.0
     dt: float = 0.004
@@ -56,15 +63,18 @@ class Simulation:
     precision: str = "float32"
     saturate: bool = False
     block: int = 1024
+    t_settle: Any = None
 
 
 @dataclasses.dataclass(frozen=True)
 class Scenarios:
     """Distributions of the training and test batches (uniform ranges (low, high)).
 
-    x0 = x0_base + x0_scale * N(0, 1) (m, m, rad, m/s, m/s, rad/s); disturbances are the sum
-    of a sinusoid (amplitude m/s^2 or rad/s^2, frequency rad/s), a 1 - cos gust (size,
-    duration s) and a bias; model mismatch draws the true mass (kg) and inertia (kg m^2).
+    A fraction ``on_reference`` of each batch starts exactly on the reference (zero initial
+    error); the others at x0 = x0_base + x0_scale * N(0, 1) (m, m, rad, m/s, m/s, rad/s).
+    Disturbances are the sum of a sinusoid (amplitude m/s^2 or rad/s^2, frequency rad/s), a
+    1 - cos gust (size, duration s) and a bias; model mismatch draws the true mass (kg) and
+    inertia (kg m^2).
     """
 
     x0_base: tuple = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
@@ -76,6 +86,7 @@ class Scenarios:
     bias_size: tuple = (-0.02, 0.02)
     mass: tuple = (0.9, 1.1)
     inertia: tuple = (0.009, 0.011)
+    on_reference: float = 0.5
 
 
 @dataclasses.dataclass(frozen=True)
@@ -99,19 +110,37 @@ class Test:
 
 @dataclasses.dataclass(frozen=True)
 class Loss:
-    """Loss terms and weights ({name = weight}), batch reduction, smooth-max temperature."""
+    """Loss terms and weights ({name = weight}), batch reduction, smooth-max temperature, and
+    the error scale (m) that normalises the tracking terms."""
 
     weights: Any = dataclasses.field(default_factory=lambda: {
-        "ise": 1.0, "input_excess": 1.0, "negative_thrust": 1.0, "failure": 1.0})
+        "tail_rms": 1.0, "transient": 0.1, "negative_thrust": 1.0, "failure": 10.0})
     reduce: str = "mean"
     temperature: float = 0.1
+    error_scale: float = 0.01
+
+
+@dataclasses.dataclass(frozen=True)
+class Constraint:
+    """The input bound |u1| <= u1_max, |u2| <= u2_max on every training trajectory:
+    "augmented_lagrangian" (multipliers per trajectory, updated every ``update_every``
+    iterations), "penalty" (the quadratic penalty rho/2 mean max(0, g)^2 alone) or "none";
+    ``rho`` the penalty weight; ``smooth_p`` the exponent of the smooth peaks (upper bounds of
+    the peaks)."""
+
+    input_bound: str = "augmented_lagrangian"
+    rho: float = 100.0
+    update_every: int = 20
+    smooth_p: float = 64.0
 
 
 @dataclasses.dataclass(frozen=True)
 class Optimizer:
-    """optax optimiser with global-norm clipping and a learning-rate schedule; stops after
-    ``iterations``, or when the best loss has not improved by a fraction ``rel_tol`` over
-    ``patience`` iterations (0: never)."""
+    """optax optimiser with global-norm clipping and a learning-rate schedule ("lbfgs": optax's
+    L-BFGS with its zoom line search on the fixed batch, restarted from the best point up to
+    ``restarts`` times when its line search fails); stops after ``iterations``, or when the
+    best loss has not improved by a fraction ``rel_tol`` over ``patience`` iterations (0:
+    never)."""
 
     name: str = "adam"
     learning_rate: float = 0.2
@@ -121,6 +150,7 @@ class Optimizer:
     patience: int = 40
     rel_tol: float = 1e-3
     max_rejections: int = 20
+    restarts: int = 3
 
 
 @dataclasses.dataclass(frozen=True)
@@ -142,12 +172,43 @@ class Checkpoint:
 @dataclasses.dataclass(frozen=True)
 class Baseline:
     """Derivative-free baselines at the same rollout budget (budget_factor x the gradient
-    run's rollouts): "random_search" (a (1+1)-ES in numpy) and/or "cma" (needs ``cma``)."""
+    run's rollouts, a gradient counted at its measured cost): "cma" (CMA-ES from the ``cma``
+    package, population ``popsize``, 0 for its default 4 + 3 ln n) and "random_search" (a
+    (1+1)-ES); ``sigma`` is the initial step in theta units; ``seeds``: how many seeds the
+    race runs (each a new training batch and new random streams; the first gives the tuned
+    gains), the comparison then giving medians and spreads over them."""
 
-    methods: tuple = ("random_search",)
+    methods: tuple = ("cma", "random_search")
     budget_factor: float = 1.0
     sigma: float = 0.3
     seed: int = 0
+    popsize: int = 0
+    seeds: int = 1
+
+
+@dataclasses.dataclass(frozen=True)
+class Robust:
+    """Min-max tuning: ``rounds`` times, a gradient-ascent search (``starts`` points,
+    ``search_steps`` steps) finds the worst disturbances of the declared space against the
+    current gains, the ``keep`` worst join the training batch (weighed ``weight`` against
+    the sampled batch), and ``steps`` gain iterations follow. The space: Fourier series of
+    ``frequencies`` frequencies in [omega_min, omega_max] (rad/s) with peak bounds
+    ``amplitude`` (m/s^2, m/s^2, rad/s^2) and a bias, the true mass and inertia in boxes."""
+
+    enabled: bool = False
+    rounds: int = 3
+    steps: int = 40
+    starts: int = 8
+    search_steps: int = 20
+    keep: int = 8
+    weight: float = 1.0
+    frequencies: int = 4
+    omega_min: float = 0.3
+    omega_max: float = 10.0
+    amplitude: tuple = (0.04, 0.04, 0.04)
+    mass: tuple = (0.9, 1.1)
+    inertia: tuple = (0.009, 0.011)
+    learning_rate: float = 0.2
 
 
 @dataclasses.dataclass(frozen=True)
@@ -170,14 +231,17 @@ class Spec:
     train: Batch = Batch()
     test: Test = Test()
     loss: Loss = Loss()
+    constraint: Constraint = Constraint()
     optimizer: Optimizer = Optimizer()
     gradient: Gradient = Gradient()
     checkpoint: Checkpoint = Checkpoint()
     baseline: Baseline = Baseline()
+    robust: Robust = Robust()
     debug: Debug = Debug()
 
 
 GRADIENT_MODES: tuple[str, ...] = ("forward", "forward_K", "reverse")
+CONSTRAINTS: tuple[str, ...] = ("augmented_lagrangian", "penalty", "none")
 
 
 def _coerce(section: str, name: str, default: Any, value: Any) -> Any:
@@ -206,6 +270,8 @@ def _coerce(section: str, name: str, default: Any, value: Any) -> Any:
         if not isinstance(value, Mapping):
             raise SpecTypeError(f"{where} must be a table {{name = value}}, got {value!r}")
         return dict(value)
+    if default is None:  # optional numbers (epsilon_x, epsilon_z)
+        return None if value is None else _spec.number(where, value)
     return value
 
 
@@ -311,6 +377,44 @@ def validate(spec: Spec) -> None:
     _check(_finite_pos(b.budget_factor), f"[baseline] budget_factor must be > 0, got "
                                          f"{b.budget_factor!r}")
     _check(_finite_pos(b.sigma), f"[baseline] sigma must be > 0, got {b.sigma!r}")
+    _check(b.seeds >= 1, f"[baseline] seeds must be >= 1, got {b.seeds}")
+    _check(b.popsize >= 0, f"[baseline] popsize must be >= 0 (0: CMA-ES's default), got "
+                           f"{b.popsize}")
+    for name in ("epsilon_x", "epsilon_z"):
+        v = getattr(p, name)
+        _check(v is None or _finite_pos(v), f"[params] {name} must be finite and > 0, got "
+                                            f"{v!r}")
+    _check(s.t_settle is None or 0 < s.t_settle < s.t_final,
+           f"[simulation] t_settle must lie in (0, t_final = {s.t_final:g}) s, got "
+           f"{s.t_settle!r}")
+    _check(0 <= spec.scenarios.on_reference <= 1,
+           f"[scenarios] on_reference must lie in [0, 1] (a fraction of the batch), got "
+           f"{spec.scenarios.on_reference!r}")
+    _check(_finite_pos(spec.loss.error_scale),
+           f"[loss] error_scale must be finite and > 0 m, got {spec.loss.error_scale!r}")
+    c = spec.constraint
+    _spec.choice("[constraint] input_bound", c.input_bound, CONSTRAINTS)
+    _check(_finite_pos(c.rho), f"[constraint] rho must be finite and > 0, got {c.rho!r}")
+    _check(c.update_every >= 1, f"[constraint] update_every must be >= 1, got "
+                                f"{c.update_every}")
+    _check(1 <= c.smooth_p <= 1000, f"[constraint] smooth_p must lie in [1, 1000], got "
+                                    f"{c.smooth_p!r}")
+    _check(o.restarts >= 0, f"[optimizer] restarts must be >= 0, got {o.restarts}")
+    r = spec.robust
+    for name in ("rounds", "steps", "starts", "search_steps", "keep", "frequencies"):
+        _check(getattr(r, name) >= 1, f"[robust] {name} must be >= 1, got {getattr(r, name)}")
+    for name in ("weight", "omega_min", "omega_max", "learning_rate"):
+        _check(_finite_pos(getattr(r, name)),
+               f"[robust] {name} must be finite and > 0, got {getattr(r, name)!r}")
+    _check(r.omega_min <= r.omega_max, f"[robust] omega_min must be <= omega_max, got "
+                                       f"{r.omega_min} > {r.omega_max}")
+    _check(len(r.amplitude) == 3 and all(_finite_pos(a) or a == 0 for a in r.amplitude),
+           f"[robust] amplitude must be 3 bounds >= 0 (m/s^2, m/s^2, rad/s^2), got "
+           f"{r.amplitude!r}")
+    for name in ("mass", "inertia"):
+        box = getattr(r, name)
+        _check(len(box) == 2 and 0 < box[0] <= box[1],
+               f"[robust] {name} must be a [low, high] box with 0 < low <= high, got {box!r}")
 
 
 def spec_dict(spec: Spec) -> dict[str, Any]:

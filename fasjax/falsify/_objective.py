@@ -40,6 +40,10 @@ class Objective:
         exponent. block: trajectories rolled out together on a device.
         gradient: "reverse" (the structured adjoint of RK4 for continuous control, else JAX's
             checkpointed reverse mode) or "forward" (one tangent per coordinate of z).
+        objective_fn: instead of the property's objective, ``fn(metrics, (u_max, rho,
+            theta_limit)) -> (smooth, exact, admissible)`` per trajectory (traceable): a
+            search for the worst case of any function of the metrics (the property then only
+            sets the window and the diagnostics).
     """
 
     cfg: Config
@@ -52,6 +56,7 @@ class Objective:
     smooth_p: float = 32.0
     block: int = 1024
     gradient: str = "reverse"
+    objective_fn: Any = None
     _fwd: Any = None
     _grad: Any = None
     _compiled: dict[str, Any] = dataclasses.field(default_factory=dict)
@@ -82,8 +87,11 @@ class Objective:
         x0s, dist, plants = self.space.scenarios(z)
         scen = cast_tree(Scenario(x0=x0s, disturbance=dist, plant=plants), self.dtype)
         metrics, _ = rollout(shared, scen, opts)
-        u_max, rho, theta_limit = constants
-        smooth, exact, admissible = objectives(self.prop, metrics, u_max, rho, theta_limit)
+        if self.objective_fn is not None:
+            smooth, exact, admissible = self.objective_fn(metrics, constants)
+        else:
+            u_max, rho, theta_limit = constants
+            smooth, exact, admissible = objectives(self.prop, metrics, u_max, rho, theta_limit)
         return smooth, (exact, admissible, metrics)
 
     def _forward_fn(self) -> Any:
@@ -198,6 +206,8 @@ class Evaluator:
         self.gradient_cost = float(gradient_cost)
         self.budget = float(budget)
         self.calls: list[dict[str, np.ndarray]] = []
+        #: the points of every call made so far, in order
+        self.points: list[np.ndarray] = []
         self.replayed = 0
         self._i = 0
         self.record = Record()
@@ -227,6 +237,7 @@ class Evaluator:
     def __call__(self, z: np.ndarray, grad: bool = False) -> dict[str, np.ndarray]:
         """``smooth``, ``exact``, ``admissible`` (and ``grad``) at points z (B, size)."""
         z = np.asarray(z, np.float64)
+        self.points.append(z.copy())
         if self._i < len(self.calls):
             out = self.calls[self._i]
             self.replayed += 1
