@@ -346,7 +346,7 @@ def stages_scan(args: Any, axes: Any, step: StepParts, dt_leaf: int, run: Callab
         arg_ct: list = [None] * n_args
         for i, d in zip(var_idx, d_vs, strict=True):
             arg_ct[i] = d
-        full = [None] * len(state_f)
+        full: list[Any] = [None] * len(state_f)
         for j, v in zip(live_idx, lam, strict=True):
             full[j] = v
         it = iter(full)

@@ -229,12 +229,14 @@ class Config:
     @property
     def epsilon_x(self) -> float:
         """The x-channel's eps."""
-        return self.epsilon if isinstance(self.epsilon, float) else self.epsilon[0]
+        eps = self.epsilon
+        return eps[0] if isinstance(eps, tuple) else float(eps)
 
     @property
     def epsilon_z(self) -> float:
         """The z-channel's eps."""
-        return self.epsilon if isinstance(self.epsilon, float) else self.epsilon[1]
+        eps = self.epsilon
+        return eps[1] if isinstance(eps, tuple) else float(eps)
 
     @property
     def true_plant(self) -> PlantParams:
@@ -318,7 +320,8 @@ def check_poles(name: str, poles: Sequence[complex], n: int, *, need_distinct: b
                         "the poles, or use gain_method='polynomial' with p_method='lyapunov'.")
 
 
-def check_lemma2_V(name: str, Z: ArrayLike, poles: ArrayLike) -> None:
+def check_lemma2_V(name: str, Z: ArrayLike | Sequence[Any], poles: ArrayLike | Sequence[Any]
+                   ) -> None:
     """Raise ValueError if det V(Z, F) = 0 (eq. 25) to working precision."""
     z = np.ravel(np.asarray(Z, dtype=complex))
     p = np.ravel(np.asarray(poles, dtype=complex))

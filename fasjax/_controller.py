@@ -450,7 +450,9 @@ _call_jit = jax.jit(_call)
 
 def controller_from_gains(cfg: Config, gains: FASGains) -> FASController:
     """The FAS controller for ``cfg``'s model and reference with the designed ``gains``."""
-    return FASController(Kx=gains.x.K, Kz=gains.z.K, gravity=np.asarray(cfg.gravity),
+    # NumPy leaves: building a controller does not start JAX (the traced law sees arrays)
+    return FASController(Kx=gains.x.K, Kz=gains.z.K,
+                         gravity=cast(Array, np.asarray(cfg.gravity)),
                          reference=cfg.reference, eq19=cfg.eq19,
                          cos_min=math.cos(cfg.theta_limit), r1_min=cfg.r1_min)
 

@@ -148,7 +148,8 @@ class FourierSeries:
 
     def __call__(self, t: Array) -> Array:
         wt = jnp.asarray(self.frequencies) * t
-        return self.bias + jnp.sum(self.sin * sin(wt) + self.cos * cos(wt), axis=-1)
+        terms = jnp.asarray(self.sin) * sin(wt) + jnp.asarray(self.cos) * cos(wt)
+        return jnp.asarray(self.bias) + jnp.sum(terms, axis=-1)
 
 
 def paper_disturbance(amplitude: float = 0.02, frequency: float = math.pi) -> Sinusoid:

@@ -223,7 +223,7 @@ def npz_bytes(arrays: Mapping[str, Any]) -> bytes:
     data = {str(k): np.asarray(v) for k, v in arrays.items()}
     data[CHECKSUM_KEY] = np.asarray(_digest(data))
     buf = io.BytesIO()
-    np.savez(buf, **data)
+    np.savez(buf, **data)  # pyright: ignore[reportArgumentType]  (NumPy's stub: kwargs as arrays)
     return buf.getvalue()
 
 

@@ -107,7 +107,7 @@ def atomic_write_json(path: str | os.PathLike, obj: Any) -> None:
 def atomic_write_npz(path: str | os.PathLike, arrays: Mapping[str, np.ndarray]) -> None:
     """Write arrays as an ``.npz`` atomically (read back with ``allow_pickle=False``)."""
     buf = io.BytesIO()
-    np.savez(buf, **{k: np.asarray(v) for k, v in arrays.items()})
+    np.savez(buf, **{k: np.asarray(v) for k, v in arrays.items()})  # pyright: ignore[reportArgumentType]
     atomic_write_bytes(path, buf.getvalue())
 
 

@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 import math
-from typing import Any
+from collections.abc import Callable
+from typing import Any, cast
 
 import jax
 import jax.numpy as jnp
@@ -49,10 +50,9 @@ def cast_tree(tree: Any, dtype: Any) -> Any:
             return leaf
         if isinstance(leaf, float | int):
             return jnp.asarray(leaf, dtype)
-        a = leaf if isinstance(leaf, jax.Array | jax.core.Tracer) else np.asarray(leaf)
+        a = leaf if isinstance(leaf, jax.Array) else np.asarray(leaf)
         if jnp.issubdtype(a.dtype, jnp.floating):
-            return jnp.asarray(a, dtype) if isinstance(a, jax.core.Tracer | jax.Array) \
-                else np.asarray(a, dtype)
+            return jnp.asarray(a, dtype) if isinstance(a, jax.Array) else np.asarray(a, dtype)
         return a
     return jax.tree_util.tree_map(cast, tree)
 
@@ -116,12 +116,14 @@ def make_shared(cfg: Config, dt: Any, *, gains: FASGains | None = None,
     ctrl = controller_from_gains(cfg, gains) if controller is None else controller
     cert = Certificate(P_x=gains.x.P, P_z=gains.z.P, mu=gains.mu, epsilon_x=gains.x.epsilon,
                        epsilon_z=gains.z.epsilon)
+    # Python and NumPy leaves, cast below to the rollout's dtype (what the traced code sees)
+    leaf = cast(Callable[[Any], Array], np.asarray)
     shared = Shared(controller=ctrl, reference=cfg.reference,
                     disturbance=no_disturbance_if_none(cfg.disturbance), plant=cfg.true_plant,
-                    nominal_mass=cfg.mass,
-                    nominal_inertia=cfg.inertia, u_max=np.asarray(cfg.u_max), cert=cert,
-                    K_x=gains.x.K, dt=dt, theta_limit=cfg.theta_limit,
-                    divergence_limit=cfg.divergence_limit)
+                    nominal_mass=leaf(cfg.mass), nominal_inertia=leaf(cfg.inertia),
+                    u_max=leaf(cfg.u_max), cert=cert, K_x=gains.x.K, dt=leaf(dt),
+                    theta_limit=leaf(cfg.theta_limit),
+                    divergence_limit=leaf(cfg.divergence_limit))
     return cast_tree(shared, dtype)
 
 
@@ -170,7 +172,7 @@ def make_scenarios(cfg: Config, x0s: Any, disturbances: Any = None, *, plants: A
         _batch_size_of(plant, "plants", batch)
         for name in ("mass", "inertia", "gravity"):
             vals = getattr(plant, name)
-            if not isinstance(vals, jax.core.Tracer) and not np.all(np.asarray(vals) > 0):
+            if not isinstance(vals, jax.Array) and not np.all(np.asarray(vals) > 0):
                 raise ConfigError(f"plants.{name} must be > 0 everywhere")
     if sensors is not None:
         _batch_size_of(sensors, "sensors", batch)

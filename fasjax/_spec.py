@@ -253,7 +253,7 @@ def check_precision_enabled(name: str) -> None:
     """Raise :class:`SpecError` if ``name`` is float64 and JAX runs with 32-bit floats."""
     import jax
 
-    if name == "float64" and not jax.config.jax_enable_x64:
+    if name == "float64" and not jax.config.read("jax_enable_x64"):
         raise SpecError("precision = 'float64' needs jax_enable_x64: pass --precision float64 "
                         "on the command line, or call jax.config.update('jax_enable_x64', "
                         "True) first")

@@ -151,13 +151,32 @@ def test_rejected_step_keeps_theta_and_optimiser_state_and_halves_the_step(tiny_
         prob.theta0)[0]
 
 
+def test_one_non_finite_loss_after_a_step_sends_theta_back_to_the_best_point(tiny_problem,
+                                                                             tmp_path):
+    count = {"n": 0}
+    seen: list[np.ndarray] = []
+
+    def f(th):
+        count["n"] += 1
+        seen.append(np.array(th))
+        return float("nan") if count["n"] == 6 else float(np.sum(th ** 2))
+
+    prob = _fake(tiny_problem, f, lambda th: 2 * th)
+    state = optimize.train(prob, tmp_path, progress=False, log=lambda s: None)
+    # the sixth evaluation (iteration 5's theta) failed: the seventh is at iteration 4's theta
+    np.testing.assert_array_equal(seen[6], seen[4])
+    assert state.stop_reason == "iterations" and len(state.history["loss"]) == \
+        prob.spec.optimizer.iterations
+    assert state.best_loss < float(np.sum(prob.theta0 ** 2))
+
+
 def test_nan_loss_stops_naming_the_iteration_and_keeps_the_last_checkpoint(tiny_problem,
                                                                            tmp_path):
     count = {"n": 0}
 
-    def f(th):
+    def f(th):  # non-finite from the sixth evaluation on: the retreat cannot help
         count["n"] += 1
-        return float("nan") if count["n"] == 6 else float(np.sum(th ** 2))
+        return float("nan") if count["n"] >= 6 else float(np.sum(th ** 2))
 
     prob = _fake(tiny_problem, f, lambda th: 2 * th)
     with pytest.raises(optimize.NonFiniteError,

@@ -172,10 +172,9 @@ class Loss(NamedTuple):
 
     def per_trajectory(self, metrics: Mapping[str, Array], ctx: Context) -> Array:
         """The loss of each trajectory, shape (B,)."""
-        total = None
-        for t in self.terms:
-            v = t.weight * t.fn(metrics, ctx)
-            total = v if total is None else total + v
+        total = self.terms[0].weight * self.terms[0].fn(metrics, ctx)
+        for t in self.terms[1:]:
+            total = total + t.weight * t.fn(metrics, ctx)
         return total
 
     def __call__(self, metrics: Mapping[str, Array],

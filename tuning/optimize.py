@@ -17,9 +17,12 @@ and the optimiser's memory starts afresh (the objective changed). The best point
 feasible iterate (every input peak of the batch within its bound) with the lowest loss,
 else the iterate with the lowest loss plus quadratic penalty.
 
-A non-finite loss or gradient stops the run; the last checkpoint (written before that
-iteration) is kept. Every ``every`` iterations the whole state goes to ``checkpoint.npz``
-atomically, so that a run killed at any instant resumes to the same result.
+A non-finite loss or gradient after a step (a rollout that overflows within a step) sends
+theta back to the best point with the optimiser's memory reset and the step halved; at the
+best point itself, or after ``max_rejections`` such retreats in a row, it stops the run and
+the last checkpoint (written before that iteration) is kept. Every ``every`` iterations the
+whole state goes to ``checkpoint.npz`` atomically, so that a run killed at any instant
+resumes to the same result.
 """
 
 from __future__ import annotations
@@ -228,7 +231,18 @@ def _iterate(problem: Problem, state: ckpt.TrainState, opt: optax.GradientTransf
     if 0 <= spec.debug.nan_at_iteration <= it:
         loss = math.nan
     if not (math.isfinite(loss) and np.all(np.isfinite(grad))):
-        raise _non_finite("loss" if not math.isfinite(loss) else "gradient", it, loss, path, h)
+        what = "loss" if not math.isfinite(loss) else "gradient"
+        best = state.best_theta
+        if best is None or np.array_equal(best, state.theta) or \
+                state.rejections + 1 >= o.max_rejections:
+            raise _non_finite(what, it, loss, path, h)
+        # a step landed where a rollout overflows: back to the best point, with a shorter step
+        state.calls += problem.batch * state.gradient_cost
+        state.theta = best.copy()
+        state.opt_state = opt.init(jnp.asarray(state.theta, jnp.float64))
+        state.trust *= 0.5
+        state.rejections += 1
+        return
     theta = jnp.asarray(state.theta, jnp.float64)
     lbfgs = o.name == "lbfgs"
     with jax.numpy_dtype_promotion("standard"):  # optax mixes Python floats and int32 counts
@@ -243,7 +257,7 @@ def _iterate(problem: Problem, state: ckpt.TrainState, opt: optax.GradientTransf
         proposal = state.theta + state.trust * np.asarray(updates, np.float64)
         accepted = _feasible(problem, proposal)
     with jax.numpy_dtype_promotion("standard"):
-        lr = float(schedule(state.accepted))
+        lr = float(np.asarray(schedule(state.accepted)))
     state.calls += problem.batch * (state.gradient_cost + forward_calls)
     row = _row(problem, it, state.theta, loss, grad, parts, lr, accepted, state.trust,
                state.calls)

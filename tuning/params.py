@@ -134,6 +134,13 @@ class PoleMap:
     Q_z: Any = None
 
     def __post_init__(self) -> None:
+        for name in ("Q_x", "Q_z"):  # nested tuples: the map is a static (hashed) jit argument
+            v = getattr(self, name)
+            if v is not None:
+                object.__setattr__(self, name, tuple(tuple(float(a) for a in row)
+                                                     for row in np.asarray(v, float)))
+        if isinstance(self.epsilon, list | np.ndarray):
+            object.__setattr__(self, "epsilon", tuple(float(e) for e in self.epsilon))
         for name in ("x_form", "z_form"):
             if getattr(self, name) not in FORMS:
                 raise SpecError(f"{name} must be one of {FORMS}, got {getattr(self, name)!r}")
@@ -268,24 +275,24 @@ class PoleMap:
 
     def _start_channel(self, name: str, poles: Sequence[Any], form: str, n: int,
                        mu: float) -> tuple[tuple[float, ...], list[float]]:
-        p = np.asarray([complex(v) for v in poles])
+        p: np.ndarray = np.asarray([complex(v) for v in poles], dtype=complex)
         if p.shape != (n,):
             raise SpecError(f"{name} must hold {n} starting eigenvalues, got {len(p)}")
         line = -0.5 * mu - self.margin
         if form == "real":
-            if np.any(p.imag != 0):
+            if np.any(np.imag(p) != 0):
                 raise SpecError(f"{name}: {name[0]}_form = 'real' needs real eigenvalues, got "
                                 f"{tuple(p)}; set {name[0]}_form = 'complex' for pairs")
-            re = np.sort(p.real)[::-1]
+            re = np.sort(np.real(p))[::-1]
             im = np.zeros(0)
         else:
-            upper = p[p.imag > 0]
+            upper = p[np.imag(p) > 0]
             if len(upper) != n // 2 or not all(
                     np.any(np.isclose(p, np.conj(u), rtol=0, atol=1e-12)) for u in upper):
                 raise SpecError(f"{name}: {name[0]}_form = 'complex' needs {n // 2} conjugate "
                                 f"pair(s) with nonzero imaginary parts, got {tuple(p)}")
-            upper = upper[np.argsort(-upper.real)]
-            re, im = upper.real, upper.imag
+            upper = upper[np.argsort(-np.real(upper))]
+            re, im = np.real(upper), np.imag(upper)
         if not re[0] < line:
             raise SpecError(
                 f"{name} = {tuple(poles)} violates Condition 1 with the tuner's margin: every "

@@ -41,6 +41,10 @@ from . import losses
 from .params import PoleMap
 from .spec import Spec
 
+#: a state entry beyond this (m, m/s, rad/s) fails a training trajectory: a loop that
+#: diverges is stopped while its errors are still of a size the loss can weigh
+DIVERGENCE_LIMIT = 100.0
+
 
 def base_config(spec: Spec) -> fj.Config:
     """The fixed part of the closed loop (nominal model, reference, design choices, control
@@ -50,7 +54,7 @@ def base_config(spec: Spec) -> fj.Config:
     return fj.paper_setup(
         x_poles=p.x_poles, z_poles=p.z_poles, epsilon=start_epsilon(spec), mu=d.mu,
         rho=d.rho, robust=d.robust, p_method=d.p_method, control_period=s.control_period,
-        saturate=s.saturate)
+        saturate=s.saturate, divergence_limit=DIVERGENCE_LIMIT)
 
 
 def start_epsilon(spec: Spec) -> Any:

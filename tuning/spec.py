@@ -304,8 +304,8 @@ def spec_from_dict(doc: Mapping[str, Any]) -> Spec:
             raise _spec.unknown("spec section", sec, sections, shown=f"[{sec}]")
         if not isinstance(values, Mapping):
             raise SpecTypeError(f"[{sec}] must be a table of settings, got {values!r}")
-        cls = sections[sec].default.__class__
-        defaults = cls()
+        defaults: Any = sections[sec].default
+        cls = type(defaults)
         fields = sorted(f.name for f in dataclasses.fields(cls))
         _spec.check_keys(f"[{sec}]", values, fields, noun="setting", inside=True)
         kwargs = {key: _coerce(sec, key, getattr(defaults, key), value)

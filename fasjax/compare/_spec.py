@@ -84,7 +84,8 @@ def spec_from_dict(doc: Mapping[str, Any], base_dir: str | os.PathLike = ".", *,
             raise SpecError(f"controllers: {exc}") from None
 
     controllers = doc.get("controllers", list(DEFAULT_CONTROLLERS))
-    out["controllers"] = parse_controllers(controllers, base_dir, where=at("controllers"),
+    out["controllers"] = parse_controllers(controllers, pathlib.Path(base_dir),
+                                           where=at("controllers"),
                                            check=check)
     return out
 

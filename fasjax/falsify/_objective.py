@@ -129,7 +129,7 @@ class Objective:
             raise ConfigError(f"points must have shape (B, {self.space.size}), got {z.shape}")
         return jnp.asarray(z, self.dtype)
 
-    def values(self, z: np.ndarray) -> dict[str, np.ndarray]:
+    def values(self, z: np.ndarray) -> dict[str, Any]:
         """Forward rollouts of points z (B, size): ``smooth``, ``exact`` (B,) objectives,
         ``admissible`` (B,) and the metrics."""
         if self._fwd is None:
@@ -139,7 +139,7 @@ class Objective:
                 "admissible": np.asarray(adm, bool),
                 "metrics": {k: np.asarray(v) for k, v in metrics.items()}}
 
-    def values_and_grads(self, z: np.ndarray) -> dict[str, np.ndarray]:
+    def values_and_grads(self, z: np.ndarray) -> dict[str, Any]:
         """As :meth:`values`, with ``grad`` (B, size): each smooth objective's gradient with
         respect to its own point."""
         if self._grad is None:

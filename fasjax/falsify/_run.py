@@ -64,7 +64,7 @@ def make_space(spec: Mapping[str, Any], cfg: Config, prop: Property) -> Disturba
     """The search space of a property: the spec's, about ``setup.x0`` (default: exactly on
     the reference); a property under Assumption 2 keeps the nominal vehicle."""
     x0 = spec["setup"].get("x0")
-    centre = state_on_reference(cfg.reference, cfg.gravity) if x0 is None else x0
+    centre = tuple(state_on_reference(cfg.reference, cfg.gravity)) if x0 is None else x0
     settings = dict(spec["space"])
     if prop.assumption2:
         settings.update(mass=None, inertia=None)

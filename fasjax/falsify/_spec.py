@@ -189,7 +189,7 @@ def spec_from_dict(doc: Mapping[str, Any], base_dir: str | os.PathLike = ".") ->
     out["properties"] = _properties(doc.get("properties"), out["horizon"], out["dt"])
     out["options"] = _options(doc.get("options", {}), out["methods"])
     setup = out["setup"]
-    out["controllers"] = parse_controllers(doc.get("controllers", ["fas"]), base_dir,
+    out["controllers"] = parse_controllers(doc.get("controllers", ["fas"]), pathlib.Path(base_dir),
                                            check=lambda g: config_from_setup(
                                                setup, **gains_from_document(g)))
     return out

@@ -156,7 +156,7 @@ def fig_lyapunov(cases: Sequence[Case]) -> Any:
 
     fig, axes = plt.subplots(2, 2, sharex=True, figsize=(11.0, 7.5))
     robust = next((c for c in cases if c.name == "robust"), cases[0])
-    eps, mu = robust.cfg.epsilon, robust.cfg.mu
+    eps, mu = robust.cfg.epsilon_z, robust.cfg.mu
     rho1, rho2 = robust.cfg.rho
     floor = 1e-14
     for i, c in enumerate(cases):
