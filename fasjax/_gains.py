@@ -240,10 +240,12 @@ def design_gains(x_poles: ArrayLike, z_poles: ArrayLike, *, mu: ArrayLike, epsil
         rho: (2,) (rho1, rho2), bounds of the x- and z-channel lumped disturbances.
         robust: include the compensator term (rho^2/4eps) P_L^T.
         p_method: "lyapunov" (Q = q I, or Q_x, Q_z) or "eigvec" (P = V^-T V^-1).
-        x_Z, z_Z: (4,) and (2,) Lemma 2's free row Z (default all ones).
+        x_Z: (4,) Lemma 2's free row Z of the x-subsystem (default all ones).
+        z_Z: (2,) the same for the z-subsystem.
         gain_method: "lemma2" (eq. 23) or "polynomial" (characteristic coefficients).
-        Q_x, Q_z: (4, 4) and (2, 2) symmetric positive definite weights of the Lyapunov
-            equations (default q I).
+        Q_x: (4, 4) symmetric positive definite weight of the x-channel's Lyapunov
+            equation (default q I).
+        Q_z: (2, 2) the same for the z-channel.
     """
     x_poles = jnp.asarray(x_poles)
     z_poles = jnp.asarray(z_poles)

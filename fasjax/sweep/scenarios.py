@@ -27,11 +27,12 @@ class ChunkDraw:
     """The sampled scenarios of one chunk (leading axis: the chunk's trajectories).
 
     Attributes:
-        x0s: (n, 6) initial states. disturbances: a batched disturbance pytree, or None for
-        the cell's base disturbance. plants: true vehicle parameters (model mismatch) or
-        None. sensors: a batched :class:`fasjax.SensorNoise` or None. control_period: (n,)
-        sample-and-hold periods in s, or None for the cell's setting. params: every drawn
-        parameter by name, for the results file.
+        x0s: (n, 6) initial states.
+        disturbances: a batched disturbance pytree, or None for the cell's base disturbance.
+        plants: true vehicle parameters (model mismatch) or None.
+        sensors: a batched :class:`fasjax.SensorNoise` or None.
+        control_period: (n,) sample-and-hold periods in s, or None for the cell's setting.
+        params: every drawn parameter by name, for the results file.
     """
 
     info: ChunkInfo
