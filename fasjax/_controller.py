@@ -1,6 +1,6 @@
 """The FAS trajectory-tracking controller of Section 4, one function per equation.
 
-Notation (``paper-notes.md``): ``Delta = actual - reference``; the controller uses the nominal
+Notation (``docs/paper-notes.md``): ``Delta = actual - reference``; the controller uses the nominal
 model (d = 0) to compute the higher derivatives it needs, so no observer is involved.
 ``K_z = A^z + (rho2^2/4 eps) P_Lz^T`` and ``K_x = A^x + (rho1^2/4 eps) P_Lx^T`` are the
 effective feedback rows (the compensator's part dropped when it is off, see ``_gains``).
@@ -166,7 +166,7 @@ def u2_eq18_19_printed(v: Array, R2: Array, W1: Array, W2: Array, R1: Array, u1:
     """u2 = R3 / (-R1 tan^2(theta) - u1 cos(theta)), eqs. (18)-(19) exactly as printed.
 
     The printed R3 = R2 - v + W1 sin(theta) + W2 multiplies only W1 by sin(theta); the
-    derivation needs sin(theta)(W1 + W2) (``paper-notes.md`` item 2).
+    derivation needs sin(theta)(W1 + W2) (``docs/paper-notes.md`` item 2).
     """
     tan_t = sin_t / cos_t
     R3 = R2 - v + W1 * sin_t + W2

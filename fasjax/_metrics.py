@@ -5,7 +5,7 @@ disturbances, true derivatives); every few steps the records of the chunk are fo
 running accumulators with vectorised reductions, which costs far less than updating every
 accumulator at every step.
 
-Theorem 1 (with the bound corrected, ``paper-notes.md`` item 5): with ``V = e^T P e / 2`` and
+Theorem 1 (with the bound corrected, ``docs/paper-notes.md`` item 5): with ``V = e^T P e / 2`` and
 ``V' <= -mu V + eps``, the comparison lemma gives the envelope of eq. (34),
 ``V(t) <= V(0) e^{-mu t} + (eps/mu)(1 - e^{-mu t})``, and the ultimate bound ``V -> eps/mu``,
 i.e. ``e^T P e <= 2 eps/mu`` (the paper prints ``eps/mu``).

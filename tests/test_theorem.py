@@ -1,4 +1,4 @@
-"""Theorem 1 along trajectories (``paper-notes.md`` items 5 and 6)."""
+"""Theorem 1 along trajectories (``docs/paper-notes.md`` items 5 and 6)."""
 
 import numpy as np
 
@@ -30,8 +30,9 @@ def test_z_bound_is_violated_when_the_disturbance_exceeds_rho2():
 
 
 def test_x_channel_hypothesis_fails_in_the_paper_scenario():
-    """paper-notes item 6: the x closed loop sees phi_x far beyond rho1 (the controller uses the
-    nominal x'', x''' without d1, d1'), while Assumption 2's own term stays near 0.02-0.05."""
+    """docs/paper-notes.md item 6: the x closed loop sees phi_x far beyond rho1 (the
+    controller uses the nominal x'', x''' without d1, d1'), while Assumption 2's own term
+    stays near 0.02-0.05."""
     cfg = fj.paper_setup()
     res = fj.simulate(cfg, np.zeros(6), t_final=10.0, dt=1e-3, save_every=10)
     assert res.metrics["psi_x_max"] < cfg.rho[0]

@@ -14,8 +14,8 @@ with three changes:
   sigma_x`` (order 4: x', x'', x''', sigma_x), where ``b_x`` is the x'''' the law predicts
   from eq. (12) (or (16)) and sigma_x lumps d1'', the d3 term of eq. (21) and every model or
   estimation error. The law uses them: ``R1 = (eq. 7) - sigma_z``, ``Delta x'', Delta x'''``
-  from the x-ESO (so d1 and d1' enter, unlike the model-based FAS law, ``paper-notes`` item 6),
-  and the designed ``v`` minus ``sigma_x``.
+  from the x-ESO (so d1 and d1' enter, unlike the model-based FAS law,
+  ``docs/paper-notes.md`` item 6), and the designed ``v`` minus ``sigma_x``.
 * **No compensator by default**: the observers take the robust term's place, so the FAS rows
   are the Lemma 2 gains A (``use_compensator=True`` keeps the compensated rows K).
 

@@ -4,7 +4,7 @@ Data flow: :class:`ReproduceSettings` (every unstated choice) -> :func:`run_case
 (:func:`fasjax.simulate`, with and without the compensator) -> :func:`make_figures` ->
 :func:`run_sensitivity` (:func:`fasjax.simulate_batch`) -> :func:`build_summary` ->
 :func:`render_report`; :func:`reproduce` runs it all and writes the files. The audit of
-``paper-notes.md`` is :func:`run_audit` / :func:`render_audit`.
+``docs/paper-notes.md`` is :func:`run_audit` / :func:`render_audit`.
 """
 
 from ._audit import AuditSettings, run_audit

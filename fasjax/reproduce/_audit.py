@@ -1,4 +1,4 @@
-"""The paper audit: every item of ``paper-notes.md`` measured by the project itself.
+"""The paper audit: every item of ``docs/paper-notes.md`` measured by the project itself.
 
 :func:`run_audit` returns a JSON-friendly record; ``_audit_report.render_audit`` turns it
 into ``paper_audit.md``. Nothing here is typed from the notes: the paper's printed numbers

@@ -333,8 +333,9 @@ def render_report(summary: dict[str, Any]) -> str:
                 "**Does any combination reproduce the paper?** " + verdict(sens), ""]
     out += ["## Baselines (--compare)", "", summary["compare"]["note"] + ".", "",
             "## Paper audit", "",
-            "Every item of the paper notes, measured: `fasjax reproduce --audit --out docs` "
-            "writes `docs/paper_audit.md` (see that file).", "",
+            "Every item of the notes on the paper's mathematics, measured: `fasjax reproduce "
+            "--audit --out DIR` writes `paper_audit.md`; the fasjax repository's "
+            "`docs/paper_audit.md` is that output.", "",
             "## Timing", "",
             ", ".join(f"{k}: {v:.1f} s" for k, v in summary["timing_s"].items()), ""]
     return "\n".join(out)

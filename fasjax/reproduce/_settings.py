@@ -62,7 +62,7 @@ JUSTIFICATIONS: dict[str, str] = {
                 "textbook way to satisfy eq. (28).",
     "gains": "printed: the gains printed in Section 5 (eigenvalues {-1,-1.5,-2,-2.5}, "
              "{-1,-1.5}); those of F as stated (x10) are in the sensitivity table.",
-    "eq19": "corrected (paper-notes item 2); the printed form is measured by --audit.",
+    "eq19": "corrected (docs/paper-notes.md item 2); the printed form is measured by --audit.",
     "precision": "float64: the metrics then do not depend on rounding (float32 agrees to about "
              "4 digits).",
 }
