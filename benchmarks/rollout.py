@@ -13,7 +13,7 @@ reverse mode: JAX's through checkpointed chunks, and the structured adjoint
 rollout's CPU options (as ``simulate_batch`` and the tuner compile) and both with XLA's
 defaults, at B = 256 (where each step's fixed costs dominate) and at 2048 trajectories per
 device (where the forward rollout runs near (a)'s speed); and the peak memory.
-Targets (issue 2): a/b >= 10, a/c >= 2000, compile <= 10 s, gradient <= 5x forward,
+Targets: a/b >= 10, a/c >= 2000, compile <= 10 s, gradient <= 5x forward,
 a >= 1.5e7 trajectory-steps/s.
 """
 
@@ -173,8 +173,8 @@ def gradient_block(B: int, block: int) -> int:
 #: the block of ``adjoint="stages"``'s gradient: its rollouts run one after the other on each
 #: device (unrolled, see ``fasjax._rollout.MAX_UNROLLED_BLOCKS``), and at 1024 trajectories a
 #: block its gradient costs less per trajectory than at (a)'s 2048 in one process with two
-#: devices (fewer of its fused loops are split across the cores; B = 4096, 2e4 steps: 3.25
-#: against 3.41 s), where the forward rollout is fastest at 2048
+#: devices (fewer of its fused loops are split across the cores), where the forward rollout
+#: is fastest at 2048
 STAGES_BLOCK = 1024
 
 
@@ -185,8 +185,8 @@ def bench_gradient(cfg: fj.Config, B: int, t_final: float, dt: float, block: int
     design parameters; reverse mode, JAX's through checkpointed chunks and the structured
     adjoint ``adjoint="stages"``), compiled with the rollout's CPU options (as
     ``simulate_batch`` and the tuner compile; jacfwd also with XLA's older loop emitters,
-    ``xla_cpu_use_fusion_emitters=False``, which until the tenth session were the faster
-    ones for it) and with XLA's default options.
+    ``xla_cpu_use_fusion_emitters=False``, for comparison with the newer ones) and with
+    XLA's default options.
 
     All variants are compiled first, then timed in ``rounds`` interleaved rounds (each round
     runs every variant once), so that a slow spell of this shared machine hits all of them;

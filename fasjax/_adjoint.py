@@ -69,7 +69,7 @@ class StepParts(NamedTuple):
     ``point`` without the batch axis) at stage i (0-3) of step k; the adjoint vmaps
     it (at the three later stages also to recompute RK4's points). ``instant(args, state,
     k)``: stage 1, the closed loop at the step's start, with fields sdot, cdot, u_raw, u_app
-    and valid (recomputed in the backward step: storing it measured no faster). ``args`` is the
+    and valid (recomputed in the backward step: no dearer than storing it). ``args`` is the
     pytree ``(shared, scenarios, reference_table)``; ``state`` is ``(carry, accumulators)``
     with the RK4 state at ``carry.s`` and ``carry.c``. ``short_rows``: the rows of ``carry.s``
     (when it travels as rows) whose stage-point cotangent is a short sum, which XLA recomputes
@@ -191,9 +191,8 @@ def stages_scan(args: Any, axes: Any, step: StepParts, dt_leaf: int, run: Callab
         def stage_vars() -> list:
             """The shared variables as the stages' vjps take them: a row-wise scalar as its
             broadcast. Called inside the backward step, so that XLA broadcasts the scalar in
-            each fused loop that reads it; built once outside, the rows were loop-carried
-            arrays that some 40 loops of each step read from memory (gradient 0.697 ->
-            0.649 s, one core, B = 2048, 5000 steps)."""
+            each fused loop that reads it; built once outside, the rows would be
+            loop-carried arrays that dozens of loops of each step read from memory."""
             return [jnp.broadcast_to(v, (batch,)) if r else v
                     for v, r in zip(vs0, as_row, strict=True)]
 
@@ -262,10 +261,9 @@ def stages_scan(args: Any, axes: Any, step: StepParts, dt_leaf: int, run: Callab
             inst = step.instant(args0, st, k)
             # RK4 again from the step's start: the stage points 2-4 and the result. The
             # fields evaluated here are the primal parts of the stage vjps below, which XLA
-            # computes once (storing the points in the recomputation instead measured slower).
-            # Each point is kept computed once: some 35 fused loops read the stage points,
-            # and recomputed in each they read the start and the slope instead of one array
-            # (the backward step's loops read 781 -> 670 arrays; gradient -2 %)
+            # computes once (cheaper than storing the points in the recomputation). Each
+            # point is kept computed once: dozens of fused loops read the stage points, and
+            # recomputed in each they would read the start and the slope instead of one array
             start = (st[0].s, st[0].c)
             ks_ = [(inst.sdot, inst.cdot)]
             points = [start]
@@ -291,10 +289,10 @@ def stages_scan(args: Any, axes: Any, step: StepParts, dt_leaf: int, run: Callab
             lam_inst = inst_rebuild(lam_inst)
             lam_new = new_rebuild(lam_new)
             # the four stages in reverse, written out (i static); each stage's point
-            # cotangent g_i is computed once (``_computed_once``): without that XLA fused the
-            # stages' backward passes into each other, recomputing each inside the next (2.7
-            # against 1.5 s), which a loop over the stages had prevented at the cost of the
-            # loop's own kernels and of stacking the points
+            # cotangent g_i is computed once (``_computed_once``): without that XLA fuses the
+            # stages' backward passes into each other, recomputing each inside the next; a
+            # loop over the stages would prevent that too, at the cost of the loop's own
+            # kernels and of stacking the points
             g_next = jax.tree_util.tree_map(jnp.zeros_like, start)
             g_sum = g_next
             for i in (3, 2, 1, 0):

@@ -277,10 +277,8 @@ def fas_inputs(y: Components, ref: Array, Kx: Components, Kz: Components, gravit
     the twelve cotangent rows (state and gains) into its own loop, each recomputing the shared
     part of the backward sweep. Here the sweep multiplies by the reciprocals of cos(theta) and
     R1, and the cotangents that most rows read (of eq. 18's numerator, of eq. 14's numerator
-    and of R1) are divided by one so that XLA computes them once (``_computed_once``). One
-    stage's backward pass timed in a loop (B = 2048, one core, the loop's own cost taken off):
-    18.8 -> 13.8 us; the whole ``adjoint="stages"`` gradient is 25 % slower without the three
-    kept cotangents. ``adjoint="stages"`` calls it through :meth:`FASController.reverse_step`.
+    and of R1) are divided by one so that XLA computes them once (``_computed_once``).
+    ``adjoint="stages"`` calls it through :meth:`FASController.reverse_step`.
     """
     p = _law_point(y, ref, Kx, Kz, gravity, cos_min, r1_min)
     return p.u1, u2_eq18_corrected(p.v, p.R2, p.W1, p.W2, p.R1_s, p.sin_t, p.cos_s)

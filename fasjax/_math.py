@@ -1,8 +1,8 @@
 """Vectorisable sine and cosine for the rollout's inner loop.
 
-XLA's CPU ``sin``/``cos`` cost about 2 ns per element, five times a polynomial, and the
-closed loop evaluates some thirty of them per trajectory-step: about half of the rollout's
-time. These versions reduce the argument by the nearest multiple of 2 pi (Cody-Waite, 2 pi
+XLA's CPU ``sin``/``cos`` cost several times a polynomial's evaluation, and the closed loop
+evaluates some thirty of them per trajectory-step, so they would dominate the rollout's time.
+These versions reduce the argument by the nearest multiple of 2 pi (Cody-Waite, 2 pi
 split in three parts) and evaluate Taylor polynomials on [-pi, pi] of a degree chosen for the
 dtype: errors of a few ulp for |x| up to ~1e4 (the tests compare them with NumPy's).
 
@@ -12,7 +12,7 @@ beyond [-pi, pi], either choice of the multiple gives the same value. The functi
 ordinary jax.numpy code, so they batch like any other operation; they differentiate by the
 rule d sin = cos dx, d cos = -sin dx (``jax.custom_jvp``, at every order, in forward and
 reverse mode) instead of through the polynomials, whose Horner steps each tangent would
-otherwise traverse and reverse mode would store: gradients of a rollout 1.3-1.5x cheaper.
+otherwise traverse and reverse mode would store.
 """
 
 from __future__ import annotations
@@ -56,11 +56,10 @@ def _computed_once(v: Array, x: Array) -> Array:
 
     XLA's CPU compiler copies a cheap elementwise computation into every fused loop that
     consumes it, but not a division, which it counts as expensive: the division makes it
-    compute a polynomial once per point and store it, where it otherwise recomputed it inside
-    each consumer (the controller's and the plant's several uses of sin and cos of theta,
+    compute a polynomial once per point and store it, where it would otherwise recompute it
+    inside each consumer (the controller's and the plant's several uses of sin and cos of theta,
     the stored RK4 stage points of the structured adjoint). Exact: v / 1 == v, and NaN
-    stays NaN. Measured: ``adjoint="stages"`` gradient 4.99 -> 4.46 s (B = 4096, 2e4 steps,
-    two devices; the forward rollout unchanged at 0.64 s).
+    stays NaN.
     """
     return v / jnp.where(jnp.isnan(x), jnp.nan, 1.0).astype(v.dtype)
 

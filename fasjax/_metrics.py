@@ -1,9 +1,9 @@
 """Per-trajectory metrics, reduced chunk by chunk inside the rollout (no trajectory kept).
 
 Each RK4 step emits a compact record (state, commanded input, alive flag, lumped
-disturbances, true derivatives); every few steps the records of the chunk are folded into
-running accumulators with vectorised reductions, which costs far less than updating every
-accumulator at every step.
+disturbances, true derivatives), which the rollout folds into running accumulators at once
+(:func:`accumulate`, which also takes several instants at a time): no record is buffered and
+no trajectory is kept.
 
 Theorem 1 (with the bound corrected, ``docs/paper-notes.md`` item 5): with ``V = e^T P e / 2`` and
 ``V' <= -mu V + eps``, the comparison lemma gives the envelope of eq. (34),

@@ -50,8 +50,8 @@ from .errors import ConfigError
 #: the state inside a step: stacked, shape (6,) per trajectory (the forward rollout and
 #: ``adjoint="checkpoint"``), or six separate rows (x, z, theta, xdot, zdot, thetadot;
 #: ``adjoint="stages"``, whose backward pass would otherwise transpose the slices of a stacked
-#: state into padded copies). RK4 and the plant take either; stacked measured 23 % faster
-#: forward in one process with two devices, rows 2x faster in the structured adjoint.
+#: state into padded copies). RK4 and the plant take either: the forward rollout is faster
+#: with the stacked state, the structured adjoint with rows.
 Rows = tuple[Array, ...]
 State = Array | Rows
 #: the commanded or applied inputs: stacked (2,), or the pair (u1, u2) that a controller's
@@ -127,7 +127,7 @@ class Options(NamedTuple):
             reverse mode with ``jax.checkpoint`` around each chunk of steps (the backward pass
             stores one carry per chunk instead of every stage's residuals; the forward pass
             pays nothing for it; forward mode works too). "stages": the discrete adjoint of
-            RK4 written out stage by stage (``fasjax._adjoint``), 2-2.5x faster in reverse
+            RK4 written out stage by stage (``fasjax._adjoint``), faster in reverse
             mode on a CPU; continuous control (``control_every = 0``) and ``save_every = 0``
             only, and reverse mode only (``jax.jvp``/``jax.jacfwd`` raise).
         tail_start: the step at which the metrics' "tail" begins (``*_tail`` metrics: the
@@ -270,10 +270,8 @@ def _command_valid(out: ControlOutput) -> Array:
     A non-finite command would make the RK4 result non-finite, which the failure test catches
     at the same step, so the outcome is unchanged. Testing the command itself (here for stage
     1, in :func:`_rk4_continuous` for stages 2-4) gives it a consumer outside the vector
-    field: without one, XLA's CPU compiler recomputed the control law inside the fused loops
-    of the plant's rows. Measured (B = 4096, 2e4 steps, two devices, a loss of the RMS errors
-    only): 0.97-1.00 s -> 0.70 s with stage 1 tested -> 0.62 s with all four; a loss that also
-    reads a peak input (which consumes stage 1's command anyway) 0.70 -> 0.65 s.
+    field: without one, XLA's CPU compiler would recompute the control law inside the fused
+    loops of the plant's rows (where a loss reads only the errors, nothing else consumes it).
     """
     if isinstance(out.u, tuple):
         return out.valid & jnp.isfinite(out.u[0]) & jnp.isfinite(out.u[1])
@@ -306,9 +304,9 @@ def _instant(shared: Shared, scen: Scenario, s: State, carry: _Carry, k: Array,
         return _tree_axpy(period, out.dstate, c), _Hold(out.u, u_app, _command_valid(out))
 
     if opts.control_every == 1:
-        # every step samples: no branch (an always-true lax.cond here once made XLA's CPU
-        # compiler fail); the barrier keeps the sample computed once, as a branch would,
-        # instead of fused into each of its consumers (forward mode was 20x slower)
+        # every step samples: no branch is needed; the barrier keeps the sample computed
+        # once, as a branch would, instead of fused into each of its consumers (which makes
+        # forward mode many times slower)
         c_next, hold = jax.lax.optimization_barrier(sample(carry.c))
     else:
         c_next, hold = jax.lax.cond(k % opts.control_every == 0, sample,
@@ -379,8 +377,8 @@ def _record(shared: Shared, scen: Scenario, s: State, c: Any, t: Array, inst: _I
     at every ``diagnostics_every``-th step and at the final time."""
     dist = _disturbance(shared, scen)
     d = dist(t)
-    # the state as it comes, stacked or as rows: stacking the rows here had the stages
-    # adjoint's backward pass transpose the metrics' reads of it into padded copies
+    # the state as it comes, stacked or as rows: stacking the rows here would make the
+    # stages adjoint's backward pass transpose the metrics' reads of it into padded copies
     rec = {"s": s, "u_raw": _stacked(inst.u_raw),
            "alive": alive, "d2": d[1]}
     if opts.diagnostics == "basic":
@@ -519,8 +517,8 @@ def _advance(shared: Shared, carry: _Carry, valid: Array, hold: _Hold, s_new: St
     # reverse mode too.
     # Component by component: the state travels as six flat rows, and a where over the
     # stacked (6,) state makes vmap transpose it to (batch, 6) and back every step. The
-    # validity flag enters once, in ``ok``: applied to each row it had XLA recompute the
-    # law's singularity test (a cosine polynomial) in each of the six row updates.
+    # validity flag enters once, in ``ok``: applied to each row it would make XLA recompute
+    # the law's singularity test (a cosine polynomial) in each of the six row updates.
     rows = list(s_new)
     if alive is None:
         ok = valid & (jnp.abs(rows[2]) < shared.theta_limit)
@@ -590,7 +588,7 @@ def rollout_block(shared: Shared, scen: Scenario, ref_table: Array,
 
     def step_and_fold(state: tuple, k: Array) -> tuple[tuple, dict]:
         # each step's record is folded at once: no per-chunk record buffers to write and
-        # read back (measured 1.4x faster than folding a chunk of 25 records at its end)
+        # read back, which costs more than folding every step
         c, a = state
         c, rec = v_step(scen, c, k)
         a = fold(a, jax.tree_util.tree_map(lambda x: x[None], rec), k[None])
@@ -701,8 +699,8 @@ def _stages_rollout(shared: Shared, scen: Scenario, ref_table: Array, opts: Opti
     dt_leaf = next(i for i, leaf in enumerate(jax.tree_util.tree_leaves(args))
                    if leaf is shared.dt)
     # the positions x, z enter the closed loop only through the tracking errors (the plant's
-    # field does not depend on them): their cotangents are short sums, not kept (one pinned
-    # core, B = 2048, 5000 steps: gradient 0.694 -> 0.683 s; two devices 3.31 -> 3.26 s)
+    # field does not depend on them): their cotangents are short sums, cheaper recomputed
+    # than kept
     return stages_scan(args, axes, StepParts(parts, glue, stage, instant, short_rows=(0, 1)),
                        dt_leaf, run)
 
@@ -737,8 +735,6 @@ def _run(shared: Shared, scen: Scenario, opts: Options,
             # evaluation hoists what depends only on the step index (reference rows, a shared
             # disturbance) out of the map as loop-invariant, into a scan of its own whose
             # ~60 scalars per step are stored and read back, each by a kernel of its own
-            # (the stages adjoint's forward sweep: 0.39 -> 0.29 s, B = 2048, 1e4 steps, one
-            # core, against a forward rollout of 0.27 s)
             outs = [rollout_block(sh, jax.tree_util.tree_map(lambda a, b=b: a[b], sc), table,
                                   opts) for b in range(n_blocks)]
             out = jax.tree_util.tree_map(lambda *a: jnp.stack(a), *outs)
@@ -763,10 +759,9 @@ def _run(shared: Shared, scen: Scenario, opts: Options,
 #: denominator, one more rounding), with NaNs, infinities and library functions honoured (the
 #: failure checks compare against NaN); and 512-bit vectors where the CPU has them (LLVM's
 #: default is 256, a hedge against the clock drop of early AVX-512 parts; it is only a
-#: preference, so CPUs without AVX-512 keep their widest vectors). Measured on this 2-core
-#: AVX-512 host, B = 10^4, 20 s: 8.3e7 -> 9.6e7 trajectory-steps/s, of which 512-bit vectors
-#: about +12 % and reciprocals about +3 %; with per-trajectory disturbances the default
-#: options leave XLA's CPU code about 3x slower. Other backends ignore the xla_cpu_* options.
+#: preference, so CPUs without AVX-512 keep their widest vectors). Both make the rollout
+#: faster on an AVX-512 CPU, and XLA's default options leave its CPU code markedly slower,
+#: most of all with per-trajectory disturbances. Other backends ignore the xla_cpu_* options.
 CPU_COMPILER_OPTIONS: dict[str, bool | int] = {
     "xla_cpu_enable_fast_math": True,
     "xla_cpu_fast_math_honor_nans": True,

@@ -3,12 +3,11 @@ to its core, and without XLA's intra-op task splitting.
 
 Why processes and not one process with a device per core: XLA's CPU compiler splits large
 loop fusions into as many parallel tasks as the client has intra-op threads, which is never
-fewer than its CPU devices. For this closed loop every split costs more than it gains: on one
-device with 4096 trajectories in blocks of 2048, 3.3e7 trajectory-steps/s split over both
-cores of this 2-core machine against 4.6e7 on one core without the split (``PJRT_NPROC=1``);
-two such processes side by side ran at 9.0e7 together against 8.1e7 for one process with two
-devices. JAX offers no switch for the split in one process with several devices, so the sweep
-runs one single-device process per core instead.
+fewer than its CPU devices. For this closed loop every split costs more than it gains: a
+single-device process without the split (``PJRT_NPROC=1``) runs faster on one core than the
+same rollout split over two, and one such process per core together outrun one process with
+a device per core. JAX offers no switch for the split in one process with several devices,
+so the sweep runs one single-device process per core instead.
 
 The parent process only coordinates: it prepares the results folder, starts the workers
 (``fasjax sweep resume DIR`` with the worker's place in the environment), shows one progress
