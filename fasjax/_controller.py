@@ -1,6 +1,6 @@
 """The FAS trajectory-tracking controller of Section 4, one function per equation.
 
-Notation (``paper-notes.md``): ``Delta = actual - reference``; the controller uses the nominal
+Notation (``docs/paper-notes.md``): ``Delta = actual - reference``; the controller uses the nominal
 model (d = 0) to compute the higher derivatives it needs, so no observer is involved.
 ``K_z = A^z + (rho2^2/4 eps) P_Lz^T`` and ``K_x = A^x + (rho1^2/4 eps) P_Lx^T`` are the
 effective feedback rows (the compensator's part dropped when it is off, see ``_gains``).
@@ -166,7 +166,7 @@ def u2_eq18_19_printed(v: Array, R2: Array, W1: Array, W2: Array, R1: Array, u1:
     """u2 = R3 / (-R1 tan^2(theta) - u1 cos(theta)), eqs. (18)-(19) exactly as printed.
 
     The printed R3 = R2 - v + W1 sin(theta) + W2 multiplies only W1 by sin(theta); the
-    derivation needs sin(theta)(W1 + W2) (``paper-notes.md`` item 2).
+    derivation needs sin(theta)(W1 + W2) (``docs/paper-notes.md`` item 2).
     """
     tan_t = sin_t / cos_t
     R3 = R2 - v + W1 * sin_t + W2
@@ -277,10 +277,8 @@ def fas_inputs(y: Components, ref: Array, Kx: Components, Kz: Components, gravit
     the twelve cotangent rows (state and gains) into its own loop, each recomputing the shared
     part of the backward sweep. Here the sweep multiplies by the reciprocals of cos(theta) and
     R1, and the cotangents that most rows read (of eq. 18's numerator, of eq. 14's numerator
-    and of R1) are divided by one so that XLA computes them once (``_computed_once``). One
-    stage's backward pass timed in a loop (B = 2048, one core, the loop's own cost taken off):
-    18.8 -> 13.8 us; the whole ``adjoint="stages"`` gradient is 25 % slower without the three
-    kept cotangents. ``adjoint="stages"`` calls it through :meth:`FASController.reverse_step`.
+    and of R1) are divided by one so that XLA computes them once (``_computed_once``).
+    ``adjoint="stages"`` calls it through :meth:`FASController.reverse_step`.
     """
     p = _law_point(y, ref, Kx, Kz, gravity, cos_min, r1_min)
     return p.u1, u2_eq18_corrected(p.v, p.R2, p.W1, p.W2, p.R1_s, p.sin_t, p.cos_s)
