@@ -1,17 +1,24 @@
-"""Benchmark of the tuner: gradient cost, peak memory, and a default ``fasjax tune``.
+"""Benchmark of the tuner: the race, robust tuning, gradient cost, peak memory.
 
-    PYTHONPATH=. python benchmarks/tuning.py            # full (a quiet machine, ~15 min)
-    PYTHONPATH=. python benchmarks/tuning.py --quick    # small sizes, a minute or two
+    PYTHONPATH=. python benchmarks/tuning.py            # full (a quiet machine, ~40 min)
+    PYTHONPATH=. python benchmarks/tuning.py --quick    # small sizes, a few minutes
 
-Prints, in one run:
-1. the cost of one gradient relative to one forward rollout of the same batch, for each
-   gradient mode ("forward": jacfwd over theta; "forward_K": jacfwd over the 6 gains K chained
-   through the design; "reverse": value_and_grad with jax.checkpoint per chunk), with the
-   largest relative difference between the modes' gradients (target: <= 5x);
-2. the peak resident memory (resource.getrusage in a fresh subprocess per mode) of a forward
-   rollout and of each gradient for B = 256 and 2*10^4 steps (target: <= 1 GB);
-3. the wall time of ``fasjax tune examples/tune_default.toml`` to convergence (target: <= 10
-   minutes).
+Prints, in one run, and writes ``benchmarks/results/tuning.json`` (``--json``):
+1. the race on the default problem (about 20 parameters: eigenvalues, eps_x, eps_z, mu and
+   the Cholesky factors of Q_x, Q_z) and on the 7-parameter problem (the six eigenvalues and
+   one eps), over three seeds (each a new training batch): Adam and L-BFGS against CMA-ES and
+   a (1+1)-ES given the rollouts of the Adam run. For each method, the median best training
+   merit, the rollouts and seconds to come within 1 % of the best merit any method reached
+   on that seed, and the held-out test loss (256 trajectories, never trained on). Targets
+   (medians): on the 20-parameter problem the gradient method needs at most 1/5 of the
+   rollouts and 1/3 of the seconds of the best derivative-free method and its test loss is
+   at least as good; on the 7-parameter problem it is no slower in seconds;
+2. min-max robust tuning from the Adam result of seed 0: the worst loss of one trajectory a
+   fresh search (new starts) finds against the paper's printed gains, the mean-loss-tuned
+   gains and the robust gains, and their held-out mean losses. Targets: the robust worst case
+   at least 30 % below the other two; its held-out loss at most 10 % above the mean-tuned;
+3. the cost of one gradient relative to one forward rollout, for each gradient mode;
+4. the peak resident memory of a rollout and of each gradient (B = 256, 2*10^4 steps).
 The CPU backend gets one device per core (as ``fasjax`` does).
 """
 
@@ -19,6 +26,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import pathlib
 import resource
@@ -40,6 +48,230 @@ def _spec(batch: int, t_final: float, dt: float, control_period: float, mode: st
                            "simulation": {"t_final": t_final, "dt": dt,
                                           "control_period": control_period},
                            "gradient": {"mode": mode}})
+
+
+#: the race's problems: the default (about 20 parameters) and the 7-parameter one
+PROBLEMS: dict[str, dict] = {
+    "20 parameters": {},
+    "7 parameters": {"params": {"tune_mu": False, "per_channel_epsilon": False,
+                                "tune_Q": False}},
+}
+DFO = ("cma", "random_search")
+LABELS = {"adam": "gradient (adam)", "lbfgs": "gradient (lbfgs)", "cma": "CMA-ES",
+          "random_search": "(1+1)-ES"}
+
+
+def _merged(*dicts: dict) -> dict:
+    out: dict = {}
+    for d in dicts:
+        for k, v in d.items():
+            out[k] = _merged(out.get(k, {}), v) if isinstance(v, dict) else v
+    return out
+
+
+def _finite(data: object) -> object:
+    """``data`` with every non-finite float replaced by None (JSON has no infinity)."""
+    if isinstance(data, dict):
+        return {k: _finite(v) for k, v in data.items()}
+    if isinstance(data, list):
+        return [_finite(v) for v in data]
+    if isinstance(data, float) and not math.isfinite(data):
+        return None
+    return data
+
+
+def _sizes(quick: bool) -> dict:
+    if quick:
+        return {"train": {"batch": 16}, "test": {"batch": 32, "section5": False},
+                "simulation": {"t_final": 3.0}, "optimizer": {"iterations": 30},
+                "robust": {"rounds": 2, "steps": 10, "starts": 4, "search_steps": 8,
+                           "keep": 4}}
+    return {}
+
+
+#: the derivative-free methods get this many times the Adam run's rollouts, so that the
+#: rollouts they need to reach a target are measured (not cut off at the gradient's budget)
+DFO_BUDGET = 5.0
+
+
+def _at_budget(run: object, rollouts: float) -> float:
+    """The best merit ``run`` had reached within ``rollouts`` rollouts."""
+    best = math.inf
+    for n, m in zip(run.rollouts, run.merit, strict=True):  # type: ignore[attr-defined]
+        if n > rollouts * (1 + 1e-9):
+            break
+        best = m
+    return best
+
+
+def race_problem(label: str, overrides: dict, seeds: int, quick: bool,
+                 work: pathlib.Path) -> dict:
+    """The race on one problem over ``seeds`` seeds; returns per-method medians, the
+    per-seed figures and, for robust tuning, seed 0's problem and Adam result."""
+    import dataclasses
+
+    import numpy as np
+
+    from tuning import compare, race, spec_from_dict
+
+    spec = spec_from_dict(_merged(overrides, _sizes(quick),
+                                  {"baseline": {"budget_factor": DFO_BUDGET}}))
+    lbfgs = dataclasses.replace(spec, optimizer=dataclasses.replace(spec.optimizer,
+                                                                    name="lbfgs"))
+    per_seed: list[dict] = []
+    keep: dict = {}
+    t_label = time.perf_counter()
+    for k in range(seeds):
+        folder = work / label.replace(" ", "_") / f"seed_{k}"
+        problem, state, runs = race.run_seed(spec, k, folder / "adam", log=lambda s: None)
+        runs = {("adam" if m == "gradient" else m): r for m, r in runs.items()}
+        lb_problem = dataclasses.replace(problem, spec=race.seed_spec(lbfgs, k) if k else
+                                         lbfgs)
+        _, _, lruns = race.run_seed(lbfgs, k, folder / "lbfgs", problem=lb_problem,
+                                    baselines=False, log=lambda s: None)
+        runs["lbfgs"] = lruns["gradient"]
+        budget = runs["adam"].rollouts[-1]
+        best = min(r.best_merit for r in runs.values())
+        target = best * (1 + race.REACH) if best > 0 else best + race.REACH
+        row: dict = {"best_merit": best, "gradient_cost": state.gradient_cost,
+                     "adam_rollouts": budget}
+        for m, r in runs.items():
+            hit = race.reach(r, target)
+            test = compare.evaluate_test(problem, r.values, spec.test.seed, spec.test.batch)
+            row[m] = {"merit": r.best_merit, "merit_at_adam_budget": _at_budget(r, budget),
+                      "rollouts": r.rollouts[-1], "seconds": r.seconds[-1],
+                      "reached": hit is not None,
+                      "rollouts_to_reach": hit[0] if hit else math.inf,
+                      "seconds_to_reach": hit[1] if hit else math.inf,
+                      "test_loss": test["loss"], "test_violation_rate": test["violation_rate"],
+                      "test_failure_rate": test["failure_rate"]}
+        per_seed.append(row)
+        if k == 0:
+            keep = {"problem": problem, "theta": state.best_theta}
+        print(f"   {label}, seed {k}: best merit {best:.5g}; " + "; ".join(
+            f"{LABELS[m]} {row[m]['merit']:.5g}"
+            + (f" (within 1 % at {row[m]['rollouts_to_reach']:.0f} rollouts, "
+               f"{row[m]['seconds_to_reach']:.1f} s)" if row[m]["reached"] else
+               f" (not within 1 % in {row[m]['rollouts']:.0f} rollouts)") for m in runs),
+            flush=True)
+    medians: dict = {}
+    for m in ("adam", "lbfgs", *DFO):
+        rows = [r[m] for r in per_seed]
+
+        def med(key: str, rows: list = rows) -> float:
+            # a seed the method never reached counts as infinitely many rollouts: the median
+            # is then a measured figure whenever most seeds reached the target
+            return float(np.median([r[key] for r in rows]))
+        medians[m] = {key: med(key) for key in (
+            "merit", "merit_at_adam_budget", "test_loss", "rollouts", "seconds",
+            "rollouts_to_reach", "seconds_to_reach", "test_violation_rate",
+            "test_failure_rate")}
+        medians[m].update(reached=sum(r["reached"] for r in rows), seeds=len(rows))
+    print(f"   ({time.perf_counter() - t_label:.0f} s for the {label} race)")
+    return {"spec": spec, "medians": medians, "per_seed": per_seed, **keep}
+
+
+def _reach_text(r: dict, key: str, fmt: str) -> str:
+    if math.isfinite(r[key]):
+        return format(r[key], fmt)
+    budget = r["rollouts" if key.startswith("rollouts") else "seconds"]
+    return "> " + format(budget, fmt)
+
+
+def race_report(label: str, result: dict, rows: list[dict]) -> None:
+    """Print the race's medians side by side and its targets; append JSON rows."""
+    med = result["medians"]
+    seeds = med["adam"]["seeds"]
+    print(f"\n[race] {label}, medians over {seeds} seeds; the derivative-free methods get "
+          f"{DFO_BUDGET:g} x the Adam run's rollouts (their best merit at Adam's budget in "
+          "its own column); '> N': not within 1 % of the best on most seeds in all N")
+    print(f"   {'method':17s} {'best merit':>10s} {'at Adam budget':>14s} {'rollouts':>8s} "
+          f"{'seconds':>7s} {'to 1 %: rollouts':>16s} {'seconds':>8s} {'test loss':>9s} "
+          f"{'test >bound':>11s} {'failed':>6s}")
+    for m, r in med.items():
+        print(f"   {LABELS[m]:17s} {r['merit']:10.5g} {r['merit_at_adam_budget']:14.5g} "
+              f"{r['rollouts']:8.0f} {r['seconds']:7.1f} "
+              f"{_reach_text(r, 'rollouts_to_reach', '.0f'):>16s} "
+              f"{_reach_text(r, 'seconds_to_reach', '.1f'):>8s} {r['test_loss']:9.5g} "
+              f"{r['test_violation_rate']:11.3f} {r['test_failure_rate']:6.3f}")
+        rows.append({"what": f"{label}: {LABELS[m]}: rollouts / seconds to within 1 % of the "
+                             "best, held-out loss (medians)",
+                     "value": f"{_reach_text(r, 'rollouts_to_reach', '.0f')} / "
+                              f"{_reach_text(r, 'seconds_to_reach', '.1f')} s / "
+                              f"{r['test_loss']:.4g}", "target": ""})
+    grad = min(("adam", "lbfgs"), key=lambda m: (med[m]["seconds_to_reach"],
+                                                  med[m]["merit"]))
+    dfo = min(DFO, key=lambda m: (med[m]["seconds_to_reach"], med[m]["merit"]))
+    g, d = med[grad], med[dfo]
+
+    def ratio(key: str) -> tuple[float, str]:
+        """g / d, or its upper bound g / (d's whole budget) where d never got there."""
+        if math.isfinite(d[key]):
+            v = g[key] / d[key]
+            return v, f"{v:.3g}"
+        v = g[key] / d["rollouts" if key.startswith("rollouts") else "seconds"]
+        return v, f"< {v:.3g}"
+    r_roll, t_roll = ratio("rollouts_to_reach")
+    r_sec, t_sec = ratio("seconds_to_reach")
+    best_test = min(med[m]["test_loss"] for m in DFO)
+    print(f"   fastest gradient method: {LABELS[grad]}; fastest derivative-free: "
+          f"{LABELS[dfo]}; rollouts to within 1 %: {t_roll} x, seconds {t_sec} x; held-out "
+          f"loss {g['test_loss']:.5g} against the best derivative-free {best_test:.5g}")
+    if label.startswith("20"):
+        targets = [("rollouts to within 1 %, gradient / best derivative-free", r_roll,
+                    t_roll, "<= 0.2", r_roll <= 0.2),
+                   ("seconds to within 1 %, gradient / best derivative-free", r_sec, t_sec,
+                    "<= 0.333", r_sec <= 1 / 3),
+                   ("held-out loss, gradient / best derivative-free", g["test_loss"] /
+                    best_test, f"{g['test_loss'] / best_test:.3g}", "<= 1",
+                    g["test_loss"] <= best_test)]
+    else:
+        targets = [("seconds to within 1 %, gradient / best derivative-free", r_sec, t_sec,
+                    "<= 1", r_sec <= 1.0)]
+    for what, _value, text, target, ok in targets:
+        print(f"   target: {what} {target}: {text} -> {'met' if ok else 'MISSED'}")
+        rows.append({"what": f"{label}: {what} ({LABELS[grad]} / {LABELS[dfo]})",
+                     "value": text, "target": target, "met": bool(ok)})
+
+
+def robust_report(result: dict, work: pathlib.Path, rows: list[dict]) -> None:
+    """Min-max robust tuning from seed 0's Adam result; fresh worst-case searches against
+    the paper's printed gains, the mean-tuned gains and the robust gains."""
+    from tuning import compare, robust
+
+    problem, theta = result["problem"], result["theta"]
+    spec = problem.spec
+    t = time.perf_counter()
+    theta_r, kept = robust.robust_tune(problem, theta, work / "robust", log=lambda s: None)
+    seconds = time.perf_counter() - t
+    sets = {"paper printed": compare.paper_gain_sets(spec.design.mu)["paper printed"],
+            "mean-tuned (adam)": problem.pmap.values(theta),
+            "robust (min-max)": problem.pmap.values(theta_r)}
+    print(f"\n[robust] min-max tuning from the Adam result (seed 0): {spec.robust.rounds} "
+          f"rounds of {spec.robust.steps} steps, {sum(len(k) for k in kept)} worst cases kept, "
+          f"{seconds:.0f} s; fresh searches ({spec.robust.starts} new starts x "
+          f"{spec.robust.search_steps} steps) against each gain set")
+    worst, mean = {}, {}
+    for i, (name, values) in enumerate(sets.items()):
+        worst[name], _ = robust.worst_case(problem, values, spec.baseline.seed + 7 + i,
+                                           work / "robust" / f"fresh_{i}.npz")
+        mean[name] = compare.evaluate_test(problem, values, spec.test.seed,
+                                           spec.test.batch)["loss"]
+        print(f"   {name:20s} worst case {worst[name]:10.5g}   held-out mean loss "
+              f"{mean[name]:.5g}")
+    w_r = worst["robust (min-max)"]
+    others = min(worst["paper printed"], worst["mean-tuned (adam)"])
+    r_w = w_r / others
+    r_m = mean["robust (min-max)"] / mean["mean-tuned (adam)"]
+    for what, value, target, ok in [
+            ("robust worst case / the lower of the paper's and the mean-tuned", r_w, "<= 0.7",
+             r_w <= 0.7),
+            ("robust held-out mean loss / the mean-tuned", r_m, "<= 1.1", r_m <= 1.1)]:
+        print(f"   target {what} {target}: {value:.3g} -> {'met' if ok else 'MISSED'}")
+        rows.append({"what": what, "value": round(float(value), 4), "target": target,
+                     "met": bool(ok)})
+    rows += [{"what": f"worst case (fresh search) against {k}", "value": round(v, 5),
+              "target": ""} for k, v in worst.items()]
 
 
 def _best(fn: object, repeats: int) -> float:
@@ -117,39 +349,15 @@ def peak_memory(batch: int, steps: int) -> None:
               f"before the rollout; {r['seconds']:.1f} s incl. compilation)")
 
 
-def tune_wall_time(quick: bool) -> None:
-    with tempfile.TemporaryDirectory() as tmp:
-        cmd = [sys.executable, "-m", "fasjax", "tune"]
-        if quick:
-            spec = pathlib.Path(tmp) / "quick.toml"
-            spec.write_text("[train]\nbatch = 16\n[test]\nbatch = 32\nsection5_t_final = 4.0\n"
-                            "[simulation]\nt_final = 4.0\n[optimizer]\niterations = 20\n")
-            label = "a reduced spec (B = 16, 4 s, 20 iterations: --quick)"
-        else:
-            spec = ROOT / "examples" / "tune_default.toml"
-            label = "examples/tune_default.toml (the defaults)"
-        cmd += [str(spec), "--out", str(pathlib.Path(tmp) / "out"), "--no-progress"]
-        t = time.perf_counter()
-        out = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT,
-                             env=dict(os.environ, PYTHONPATH=str(ROOT)), check=False)
-        wall = time.perf_counter() - t
-        print(f"\n[fasjax tune] with {label}: {wall:.0f} s wall (exit status "
-              f"{out.returncode})")
-        if out.returncode == 0:
-            comp = json.loads((pathlib.Path(tmp) / "out" / "comparison.json").read_text())
-            tr = comp["train"]
-            print(f"   stopped: {tr['stop_reason']} after {tr['iterations']} iterations; best "
-                  f"training loss {tr['best_loss']:.5g}; phases (s): "
-                  + ", ".join(f"{k} {v:.0f}" for k, v in comp["seconds"].items()))
-            print("   " + comp["verdict"].replace("\n", "\n   "))
-        else:
-            print(out.stderr[-2000:])
-
-
 def main() -> None:
+    import platform
+
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--quick", action="store_true", help="small sizes for a quick check")
-    ap.add_argument("--skip", nargs="*", default=(), choices=("cost", "memory", "tune"))
+    ap.add_argument("--seeds", type=int, default=3, help="seeds of the race (default 3)")
+    ap.add_argument("--skip", nargs="*", default=(),
+                    choices=("race", "robust", "cost", "memory"))
+    ap.add_argument("--json", default=str(ROOT / "benchmarks" / "results" / "tuning.json"))
     ap.add_argument("--_memory", nargs=3, help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args._memory:
@@ -159,15 +367,34 @@ def main() -> None:
         batch, t_final, repeats, mem_batch, mem_steps = 32, 2.0, 3, 32, 2000
     else:
         batch, t_final, repeats, mem_batch, mem_steps = 256, 10.0, 5, 256, 20000
-    print(f"tuning benchmark ({'quick' if args.quick else 'full'}), {os.cpu_count()} cores")
+    machine = f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores"
+    print(f"tuning benchmark ({'quick' if args.quick else 'full'}), {machine}")
+    rows: list[dict] = []
     # memory first: a child's ru_maxrss starts from the parent's RSS at fork, so the parent
     # must not have run JAX yet
     if "memory" not in args.skip:
         peak_memory(mem_batch, mem_steps)
+    with tempfile.TemporaryDirectory() as tmp:
+        work = pathlib.Path(tmp)
+        results = {}
+        if "race" not in args.skip:
+            for label, overrides in PROBLEMS.items():
+                results[label] = race_problem(label, overrides, args.seeds, args.quick, work)
+                race_report(label, results[label], rows)
+        if "robust" not in args.skip and "20 parameters" in results:
+            robust_report(results["20 parameters"], work, rows)
     if "cost" not in args.skip:
         gradient_cost(batch, t_final, repeats)
-    if "tune" not in args.skip:
-        tune_wall_time(args.quick)
+    out = pathlib.Path(args.json)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps({
+        "benchmark": "tuning", "quick": args.quick, "machine": machine,
+        "command": "PYTHONPATH=. python benchmarks/tuning.py" + (" --quick" if args.quick
+                                                                 else ""),
+        "rows": rows,
+        "race": _finite({label: {"medians": r["medians"], "per_seed": r["per_seed"]}
+                         for label, r in results.items()})}, indent=1, default=float) + "\n")
+    print(f"\nwritten: {out}")
 
 
 if __name__ == "__main__":

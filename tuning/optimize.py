@@ -141,8 +141,11 @@ def _describe(values: dict[str, Any]) -> str:
 
 
 def train(problem: Problem, out_dir: str | pathlib.Path, *, progress: bool = True,
-          resume: bool = True, log: Callable[[str], None] = print) -> ckpt.TrainState:
+          resume: bool = True, log: Callable[[str], None] = print,
+          multipliers: np.ndarray | None = None) -> ckpt.TrainState:
     """Run (or resume) gradient descent; returns the final state (best theta included).
+    ``multipliers``: the input bound's starting multipliers, one per trajectory of the batch
+    (default zeros; a resumed run continues with its own).
 
     Raises :class:`NonFiniteError` on a NaN/inf loss or gradient, naming the iteration.
     """
@@ -164,7 +167,9 @@ def train(problem: Problem, out_dir: str | pathlib.Path, *, progress: bool = Tru
         else:
             state = ckpt.TrainState(iteration=0, theta=problem.theta0.copy(),
                                     opt_state=template,
-                                    multipliers=np.zeros(problem.batch),
+                                    multipliers=np.zeros(problem.batch)
+                                    if multipliers is None else
+                                    np.array(multipliers, np.float64),
                                     gradient_cost=float(getattr(problem, "gradient_cost", 1.0)))
         problem.multipliers = state.multipliers
         bar = tqdm(total=o.iterations, initial=state.iteration, disable=not progress,

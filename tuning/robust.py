@@ -171,10 +171,11 @@ def worst_problem(problem: Problem, space: DisturbanceSpace, points: np.ndarray)
 
 
 def robust_tune(problem: Problem, theta: np.ndarray, out: pathlib.Path, *,
-                progress: bool = False, log: Callable[[str], None] = print
-                ) -> tuple[np.ndarray, list[np.ndarray]]:
-    """Min-max tuning from ``theta`` (the mean-loss-tuned point); returns the robust theta
-    and the worst-case points found in each round."""
+                multipliers: np.ndarray | None = None, progress: bool = False,
+                log: Callable[[str], None] = print) -> tuple[np.ndarray, list[np.ndarray]]:
+    """Min-max tuning from ``theta`` (the mean-loss-tuned point; ``multipliers``: its input
+    bound's multipliers on the training batch, which the rounds start from, the worst cases'
+    from zero); returns the robust theta and the worst-case points found in each round."""
     spec = problem.spec
     r = spec.robust
     space = robust_space(spec, problem.cfg)
@@ -194,14 +195,22 @@ def robust_tune(problem: Problem, theta: np.ndarray, out: pathlib.Path, *,
             f"{ev.best_value:.4g} against the current gains; {len(points)} worst cases kept")
         worst = worst_problem(problem, space, np.concatenate(kept))
         combined = Combined(problem, worst, r.weight)
+        # a round is short: its multipliers are updated four times in it at least
         sub = dataclasses.replace(spec, optimizer=dataclasses.replace(
-            spec.optimizer, iterations=r.steps, patience=0))
+            spec.optimizer, iterations=r.steps, patience=0,
+            learning_rate=r.gain_learning_rate), constraint=dataclasses.replace(
+            spec.constraint, update_every=min(spec.constraint.update_every,
+                                              max(1, r.steps // 4))))
         start = dataclasses.replace(problem, theta0=current)
         combined.train = dataclasses.replace(start, spec=sub)
         combined.worst = dataclasses.replace(worst, spec=sub)
+        lam = np.zeros(combined.batch)
+        if multipliers is not None:
+            lam[:problem.batch] = multipliers
         state = train(combined, folder / f"round_{k}", progress=progress,  # type: ignore[arg-type]
-                      log=lambda s: None)
+                      log=lambda s: None, multipliers=lam)
         current = state.best_theta if state.best_theta is not None else state.theta
+        multipliers = state.multipliers[:problem.batch]
     return current, kept
 
 

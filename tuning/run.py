@@ -120,7 +120,8 @@ def tune(spec: Spec, out_dir: str | pathlib.Path, *, progress: bool = True,
     robust_info = None
     if spec.robust.enabled:
         t1 = time.perf_counter()
-        theta_r, kept = robust.robust_tune(problem, best, out, progress=False, log=log)
+        theta_r, kept = robust.robust_tune(problem, best, out, multipliers=state.multipliers,
+                                           progress=False, log=log)
         robust_values = problem.pmap.values(theta_r)
         _save_gains(out / "robust_gains.json", robust_values, spec, method="min-max (robust)",
                     worst_cases=int(sum(len(k) for k in kept)))

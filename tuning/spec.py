@@ -191,7 +191,9 @@ class Robust:
     """Min-max tuning: ``rounds`` times, a gradient-ascent search (``starts`` points,
     ``search_steps`` steps) finds the worst disturbances of the declared space against the
     current gains, the ``keep`` worst join the training batch (weighed ``weight`` against
-    the sampled batch), and ``steps`` gain iterations follow. The space: Fourier series of
+    the sampled batch), and ``steps`` gain iterations follow, with the spec's optimiser at
+    ``gain_learning_rate`` (a refinement of tuned gains: a smaller step than from the
+    paper's gains). The space: Fourier series of
     ``frequencies`` frequencies in [omega_min, omega_max] (rad/s) with peak bounds
     ``amplitude`` (m/s^2, m/s^2, rad/s^2) and a bias, the true mass and inertia in boxes."""
 
@@ -209,6 +211,7 @@ class Robust:
     mass: tuple = (0.9, 1.1)
     inertia: tuple = (0.009, 0.011)
     learning_rate: float = 0.2
+    gain_learning_rate: float = 0.05
 
 
 @dataclasses.dataclass(frozen=True)
@@ -403,7 +406,7 @@ def validate(spec: Spec) -> None:
     r = spec.robust
     for name in ("rounds", "steps", "starts", "search_steps", "keep", "frequencies"):
         _check(getattr(r, name) >= 1, f"[robust] {name} must be >= 1, got {getattr(r, name)}")
-    for name in ("weight", "omega_min", "omega_max", "learning_rate"):
+    for name in ("weight", "omega_min", "omega_max", "learning_rate", "gain_learning_rate"):
         _check(_finite_pos(getattr(r, name)),
                f"[robust] {name} must be finite and > 0, got {getattr(r, name)!r}")
     _check(r.omega_min <= r.omega_max, f"[robust] omega_min must be <= omega_max, got "
