@@ -70,6 +70,8 @@ def main() -> None:
     ap.add_argument("--spec", default=str(ROOT / "examples" / "falsify_paper.toml"))
     ap.add_argument("--seeds", type=int, default=3)
     ap.add_argument("--json", default=str(ROOT / "benchmarks" / "results" / "falsify.json"))
+    ap.add_argument("--screen", type=float, default=None,
+                    help="the gradient search's [options.gradient] screen (default: the spec's)")
     args = ap.parse_args()
     budgets = (100, 1000) if args.quick else BUDGETS
     overrides = {"seeds": list(range(1 if args.quick else args.seeds)),
@@ -79,6 +81,9 @@ def main() -> None:
         spec = dict(spec, horizon=4.0)
         spec["properties"] = [dict(spec["properties"][0], t_start=2.0)]
     spec["properties"] = spec["properties"][:1]
+    if args.screen is not None:
+        spec["options"] = dict(spec["options"], gradient=dict(spec["options"]["gradient"],
+                                                              screen=args.screen))
     prop = fz.Property(**spec["properties"][0])
     print(f"falsify benchmark: {pathlib.Path(args.spec).name}, property {prop.name} "
           f"(threshold {prop.threshold:g}, t >= {prop.t_start:g} s), {spec['horizon']:g} s at "

@@ -215,3 +215,42 @@ def test_sigkill_then_the_same_command_gives_the_same_worst_json(tmp_path):
     b = json.loads((tmp_path / "run" / "worst.json").read_text())
     assert _without_seconds(a) == _without_seconds(b)
     assert math.isfinite(a["properties"][0]["cases"]["fas"]["objective_f64"])
+
+
+class _QuadraticEvaluator:
+    """The Evaluator's interface on an analytic objective, -|z - peak|^2 (no rollout)."""
+
+    def __init__(self, peak, budget, gradient_cost=2.0):
+        self.peak, self.budget, self.gradient_cost = peak, float(budget), gradient_cost
+        self.rollouts, self.calls = 0.0, []
+
+    def cost(self, n, grad):
+        return n * (self.gradient_cost if grad else 1.0)
+
+    def affordable(self, n, grad):
+        return self.rollouts + self.cost(n, grad) <= self.budget
+
+    def __call__(self, z, grad=False):
+        self.rollouts += self.cost(len(z), grad)
+        self.calls.append((np.array(z), grad))
+        value = -np.sum((z - self.peak) ** 2, axis=1)
+        out = {"exact": value, "smooth": value, "admissible": np.ones(len(z), bool)}
+        if grad:
+            out["grad"] = -2 * (z - self.peak)
+        return out
+
+
+def test_screened_ascent_starts_from_the_best_monte_carlo_points():
+    from fasjax.falsify._search import gradient_ascent
+
+    space = _space()
+    peak = space.project(space.sample(np.random.default_rng(5), 1))[0]
+    ev = _QuadraticEvaluator(peak, budget=400)
+    gradient_ascent(ev, space, np.random.default_rng(0), 4, screen=0.25)
+    screened = [z for z, g in ev.calls if not g]
+    assert sum(len(z) for z in screened) == 100  # a quarter of the budget, 4 points a call
+    pool = np.concatenate(screened)
+    best = pool[np.argsort(np.sum((pool - peak) ** 2, axis=1), kind="stable")[:4]]
+    first_ascent = next(z for z, g in ev.calls if g)
+    np.testing.assert_array_equal(first_ascent, best)
+    assert ev.rollouts <= ev.budget

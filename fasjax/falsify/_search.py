@@ -11,7 +11,9 @@ would exceed the budget. Each is deterministic given its seed and the objective'
   normalised gradients; ``"adam"`` is optax's Adam on the raw ones), the learning rate
   decaying by a cosine schedule over the iterations the budget allows; after each step the
   points are projected back onto the space. Each iteration's forward pass gives the exact
-  objectives of the current points. Normalised steps suit the l1 ball: the projection then
+  objectives of the current points. With ``screen`` > 0 that share of the budget first
+  goes to Monte-Carlo points, and the ascent starts from the best of them (a multi-start
+  whose starts are screened). Normalised steps suit the l1 ball: the projection then
   concentrates the coefficients on the directions of largest gain, toward the ball's
   corners where a worst case of a linear response lies, where Adam's per-coordinate steps
   of equal size spread them over every coefficient.
@@ -66,13 +68,28 @@ OPTIMIZERS: tuple[str, ...] = ("normalized_sgd", "adam")
 
 def gradient_ascent(ev: Evaluator, space: DisturbanceSpace, rng: np.random.Generator,
                     batch: int, *, learning_rate: float = 0.2, sample: str = "surface",
-                    optimizer: str = "normalized_sgd") -> None:
-    """Projected gradient ascent from ``batch`` starts until the budget is spent."""
+                    optimizer: str = "normalized_sgd", screen: float = 0.0) -> None:
+    """Projected gradient ascent from ``batch`` starts until the budget is spent; with
+    ``screen`` > 0, that share of the budget first goes to Monte-Carlo points and the ascent
+    starts from the ``batch`` best of them."""
     import optax
 
     n = gradient_starts(batch, ev.budget, ev.gradient_cost)
-    iterations = max(1, int(ev.budget // ev.cost(n, True)))
-    z = space.project(space.sample(rng, n, sample))
+    if screen > 0:
+        pool, values = [], []
+        while ev.rollouts + ev.cost(n, False) <= screen * ev.budget and \
+                ev.affordable(n, False):
+            pts = space.project(space.sample(rng, n, sample))
+            pool.append(pts)
+            values.append(_fitness(ev(pts)))
+        if pool:
+            order = np.argsort(-np.concatenate(values), kind="stable")[:n]
+            z = np.concatenate(pool)[order]
+        else:
+            z = space.project(space.sample(rng, n, sample))
+    else:
+        z = space.project(space.sample(rng, n, sample))
+    iterations = max(1, int((ev.budget - ev.rollouts) // ev.cost(n, True)))
     schedule = optax.cosine_decay_schedule(learning_rate, iterations, alpha=0.1)
     normalized = optimizer == "normalized_sgd"
     opt = optax.sgd(schedule) if normalized else optax.adam(schedule)

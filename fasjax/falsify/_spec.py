@@ -22,6 +22,8 @@ Top-level keys (defaults in brackets):
   property's unit), ``t_start`` (s) [horizon / 2], ``assumption2`` [false], ``penalty`` [10];
 * ``[options.METHOD]``: the methods' settings: ``gradient.learning_rate`` [0.2],
   ``gradient.optimizer`` ("normalized_sgd" or "adam") [normalized_sgd],
+  ``gradient.screen`` (the share of the budget spent on Monte-Carlo points whose best start
+  the ascent) [0],
   ``cma_es.sigma`` [0.3], ``one_plus_one.sigma`` [0.3], ``monte_carlo.sample`` ("surface"
   or "uniform") [surface].
 """
@@ -52,7 +54,8 @@ SPACE_KEYS: tuple[str, ...] = ("frequencies", "omega_min", "omega_max", "spacing
 PROPERTY_KEYS: tuple[str, ...] = ("name", "threshold", "t_start", "assumption2", "penalty")
 #: each method's settings and their defaults
 METHOD_OPTIONS: dict[str, dict[str, Any]] = {
-    "gradient": {"learning_rate": 0.2, "sample": "surface", "optimizer": "normalized_sgd"},
+    "gradient": {"learning_rate": 0.2, "sample": "surface", "optimizer": "normalized_sgd",
+                 "screen": 0.0},
     "monte_carlo": {"sample": "surface"},
     "cma_es": {"sigma": 0.3, "penalty": 1.0},
     "one_plus_one": {"sigma": 0.3, "sample": "surface"},
@@ -144,6 +147,11 @@ def _options(raw: Any, methods: list[str]) -> dict[str, dict[str, Any]]:
                 opts[key] = _spec.choice(where, value, SAMPLES)
             elif key == "optimizer":
                 opts[key] = _spec.choice(where, value, OPTIMIZERS)
+            elif key == "screen":
+                opts[key] = _spec.number(where, value)
+                if not 0.0 <= opts[key] <= 0.9:
+                    raise SpecError(f"{where} must lie in [0, 0.9] (a share of the budget), "
+                                    f"got {value!r}")
             else:
                 opts[key] = _spec.positive(where, value)
         out[m] = opts
