@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 from typing import Any, cast
 
 import jax
@@ -116,8 +115,11 @@ def make_shared(cfg: Config, dt: Any, *, gains: FASGains | None = None,
     ctrl = controller_from_gains(cfg, gains) if controller is None else controller
     cert = Certificate(P_x=gains.x.P, P_z=gains.z.P, mu=gains.mu, epsilon_x=gains.x.epsilon,
                        epsilon_z=gains.z.epsilon)
-    # Python and NumPy leaves, cast below to the rollout's dtype (what the traced code sees)
-    leaf = cast(Callable[[Any], Array], np.asarray)
+    # Python and NumPy leaves become NumPy arrays, JAX arrays and tracers (a traced step h)
+    # pass through; all are cast below to the rollout's dtype (what the traced code sees)
+    def leaf(v: Any) -> Array:
+        return v if isinstance(v, jax.Array) else cast(Array, np.asarray(v))
+
     shared = Shared(controller=ctrl, reference=cfg.reference,
                     disturbance=no_disturbance_if_none(cfg.disturbance), plant=cfg.true_plant,
                     nominal_mass=leaf(cfg.mass), nominal_inertia=leaf(cfg.inertia),
