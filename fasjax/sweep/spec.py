@@ -6,7 +6,9 @@ that follows from it. The SHA-256 of the normalised spec identifies a sweep's re
 from __future__ import annotations
 
 import dataclasses
+import functools
 import itertools
+import math
 import pathlib
 from collections.abc import Mapping
 from typing import Any
@@ -89,12 +91,18 @@ class SweepSpec:
     def n_steps(self) -> int:
         return steps_for(self.horizon, self.dt, name="horizon")
 
-    @property
+    @functools.cached_property
     def cells(self) -> list[dict[str, float]]:
-        """Grid cells (one empty cell without a grid), last axis varying fastest."""
+        """Grid cells (one empty cell without a grid), last axis varying fastest (built once:
+        the chunk bookkeeping below never needs the list)."""
         axes = [a["axis"] for a in self.grid]
         return [dict(zip(axes, vals, strict=True))
                 for vals in itertools.product(*(a["values"] for a in self.grid))]
+
+    @property
+    def n_cells(self) -> int:
+        """Grid cells: the product of the axes' lengths (1 without a grid)."""
+        return math.prod(len(a["values"]) for a in self.grid)
 
     @property
     def parts_per_cell(self) -> int:
@@ -102,12 +110,12 @@ class SweepSpec:
 
     @property
     def n_chunks(self) -> int:
-        return len(self.cells) * self.parts_per_cell
+        return self.n_cells * self.parts_per_cell
 
     @property
     def n_trajectories(self) -> int:
         """Scenarios in the sweep (each simulated once per controller)."""
-        return len(self.cells) * self.samples
+        return self.n_cells * self.samples
 
     def chunk(self, index: int) -> ChunkInfo:
         """Where chunk ``index`` lies: fixed by the spec, never by the devices or processes."""

@@ -28,7 +28,7 @@ def summarize(spec: SweepSpec, results: dict[str, Any]) -> dict[str, Any]:
     doc: dict[str, Any] = {
         "format": SUMMARY_FORMAT, "spec_hash": spec.hash, "name": spec.name,
         "scenarios": spec.n_trajectories, "samples_per_cell": spec.samples,
-        "cells": len(spec.cells), "horizon_s": spec.horizon, "dt_s": spec.dt,
+        "cells": spec.n_cells, "horizon_s": spec.horizon, "dt_s": spec.dt,
         "precision": spec.precision, "rho": list(rho), "theorem1_tol": tol,
         "controllers": {lab: controller_summary(m, rho, tol)
                         for lab, m in results["metrics"].items()},
