@@ -11,6 +11,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax import Array
 
+from ._budget import MAX_STEPS
 from ._config import Config
 from ._controller import controller_from_gains
 from ._gains import FASGains, design
@@ -62,7 +63,12 @@ def steps_for(t_final: Any, dt: Any, *, name: str = "t_final") -> int:
     integer multiple."""
     dt = _finite_positive("dt", dt)
     t_final = _finite_positive(name, t_final)
-    n = round(t_final / dt)
+    ratio = t_final / dt
+    if not ratio <= MAX_STEPS:  # also an overflow to inf
+        raise ConfigError(f"{name} = {t_final:g} s is {ratio:.3g} steps of dt = {dt:g} s; a "
+                          f"trajectory takes at most {MAX_STEPS} steps (the rollout counts "
+                          "them in 32-bit integers)")
+    n = round(ratio)
     if n < 1 or abs(n * dt - t_final) > 1e-9 * max(1.0, t_final):
         raise ConfigError(f"{name} = {t_final} must be a positive integer multiple of dt = {dt} "
                           f"(nearest: {max(n, 1) * dt:g})")

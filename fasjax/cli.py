@@ -2,8 +2,9 @@
 
 Each command lives in ``fasjax/commands/<name>.py`` and offers ``add_arguments(parser)`` and
 ``run(args) -> int``; it only parses its arguments and calls the library. The options every
-command shares (``--out``, ``--precision``, ``--fresh``, ``--quiet``) come from
-:func:`add_common_options`, so that they mean the same everywhere.
+command shares (``--out``, ``--precision``, ``--fresh``, ``--quiet``, ``--dry-run``) come
+from :func:`add_common_options`, so that they mean the same everywhere; ``--dry-run`` prints
+the estimated cost of the spec and stops (:func:`announce`).
 
 Errors: a user's mistake raises a :class:`fasjax.errors.FasjaxError` anywhere in the library;
 the command line prints it as one line and exits with status 2. Any other exception is a bug
@@ -18,7 +19,7 @@ import importlib
 import os
 import sys
 from collections.abc import Sequence
-from typing import NoReturn
+from typing import Any, NoReturn
 
 from .errors import FasjaxError
 
@@ -60,6 +61,20 @@ def add_common_options(parser: argparse.ArgumentParser, *, out_help: str,
                             help="discard this command's earlier results in --out and start "
                                  "over (other files in the folder are kept)")
     parser.add_argument("--quiet", action="store_true", help="no progress output")
+    parser.add_argument("--dry-run", action="store_true",
+                        help="print the estimated work (trajectory-steps), peak memory and "
+                             "time of the spec on this machine, and exit without running or "
+                             "writing anything")
+
+
+def announce(args: argparse.Namespace, estimate: Any) -> bool:
+    """For ``--dry-run``: print a spec's :class:`fasjax._budget.Estimate` (one line on
+    stdout) and return True, the command stopping there; else False. A spec that cannot run
+    never gets here: its check refuses it, quoting the estimate."""
+    if getattr(args, "dry_run", False):
+        print(f"fasjax {args.command}: {estimate.summary()}")
+        return True
+    return False
 
 
 def use_all_cpu_cores() -> None:

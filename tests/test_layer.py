@@ -177,7 +177,7 @@ def test_no_import_circle():
 #: the data flow, upstream first: no module imports a later layer
 LAYERS = [
     {"fasjax.errors", "fasjax._spec", "fasjax._pytree", "fasjax._math", "fasjax._io",
-     "fasjax._derivatives"},
+     "fasjax._derivatives", "fasjax._budget"},
     {"fasjax._plant", "fasjax._reference", "fasjax._disturbance", "fasjax._sensor",
      "fasjax._folder"},
     {"fasjax._config"},

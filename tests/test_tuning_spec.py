@@ -55,9 +55,9 @@ def test_bad_specs_raise_clear_errors_before_compiling(doc, exc, match):
 
 
 def test_complex_poles_in_the_spec():
-    spec = spec_from_dict({"params": {"x_poles": ["-1+1j", [-1, -1], -2, -3],
-                                      "z_poles": [[-2.0, 0.0], -3]}})
-    assert spec.params.x_poles == (-1 + 1j, -1 - 1j, -2.0, -3.0)
+    spec = spec_from_dict({"params": {"x_poles": ["-1+1j", [-1, -1], "-2+0.5j", [-2, -0.5]],
+                                      "z_poles": [[-2.0, 0.0], -3], "x_form": "complex"}})
+    assert spec.params.x_poles == (-1 + 1j, -1 - 1j, -2 + 0.5j, -2 - 0.5j)
     assert spec.params.z_poles == (-2.0, -3.0)
 
 

@@ -13,8 +13,9 @@ import pathlib
 from collections.abc import Mapping
 from typing import Any
 
-from fasjax import PRINTED_X_POLES, PRINTED_Z_POLES, _spec
-from fasjax.errors import SpecError, SpecTypeError
+from fasjax import PRINTED_X_POLES, PRINTED_Z_POLES, _budget, _spec
+from fasjax._simulate import steps_for
+from fasjax.errors import FasjaxError, SpecError, SpecTypeError
 
 
 @dataclasses.dataclass(frozen=True)
@@ -337,8 +338,9 @@ def _finite_pos(x: float) -> bool:
 
 
 def validate(spec: Spec) -> None:
-    """Every check that needs no compilation (the gain-dependent ones run when the problem
-    is built: Condition 1 at the start, the loss terms, the optimiser)."""
+    """Every check that needs no compilation: the settings' types and ranges, the times as
+    multiples of dt, the starting design (Condition 1), the loss terms and the optimiser,
+    and the size of the work (:func:`estimate`)."""
     o = spec.optimizer
     _check(_finite_pos(o.learning_rate),
            f"[optimizer] learning_rate must be finite and > 0, got {o.learning_rate!r}")
@@ -360,6 +362,18 @@ def validate(spec: Spec) -> None:
     for name in ("t_final", "dt", "control_period"):
         _check(_finite_pos(getattr(s, name)),
                f"[simulation] {name} must be finite and > 0 s, got {getattr(s, name)!r}")
+    _multiple("[simulation] t_final", s.t_final, s.dt, horizon=True)
+    _multiple("[simulation] control_period", s.control_period, s.dt)
+    t5 = spec.test.section5_t_final
+    _check(_finite_pos(t5), f"[test] section5_t_final must be finite and > 0 s, got {t5!r}")
+    if spec.test.section5:
+        _multiple("[test] section5_t_final", t5, s.dt, horizon=True)
+        _multiple("[test] section5_t_final", t5, SECTION5_CONTINUOUS_DT, horizon=True)
+    _scenarios(spec.scenarios)
+    _check(len(spec.design.rho) == 2 and all(
+        isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v) and v >= 0
+        for v in spec.design.rho),
+        f"[design] rho must be two finite bounds >= 0 (rho1, rho2), got {spec.design.rho!r}")
     _check(s.block >= 1, f"[simulation] block must be >= 1, got {s.block}")
     for sec in ("train", "test"):
         b = getattr(spec, sec)
@@ -387,6 +401,8 @@ def validate(spec: Spec) -> None:
     _check(s.t_settle is None or 0 < s.t_settle < s.t_final,
            f"[simulation] t_settle must lie in (0, t_final = {s.t_final:g}) s, got "
            f"{s.t_settle!r}")
+    if s.t_settle is not None:
+        _multiple("[simulation] t_settle", s.t_settle, s.dt)
     _check(0 <= spec.scenarios.on_reference <= 1,
            f"[scenarios] on_reference must lie in [0, 1] (a fraction of the batch), got "
            f"{spec.scenarios.on_reference!r}")
@@ -408,13 +424,118 @@ def validate(spec: Spec) -> None:
                f"[robust] {name} must be finite and > 0, got {getattr(r, name)!r}")
     _check(r.omega_min <= r.omega_max, f"[robust] omega_min must be <= omega_max, got "
                                        f"{r.omega_min} > {r.omega_max}")
-    _check(len(r.amplitude) == 3 and all(_finite_pos(a) or a == 0 for a in r.amplitude),
+    amplitude = _spec.vector("[robust] amplitude", list(r.amplitude), 3)
+    _check(all(a >= 0 for a in amplitude),
            f"[robust] amplitude must be 3 bounds >= 0 (m/s^2, m/s^2, rad/s^2), got "
            f"{r.amplitude!r}")
     for name in ("mass", "inertia"):
-        box = getattr(r, name)
-        _check(len(box) == 2 and 0 < box[0] <= box[1],
-               f"[robust] {name} must be a [low, high] box with 0 < low <= high, got {box!r}")
+        box = _spec.pair(f"[robust] {name}", list(getattr(r, name)))
+        _check(0 < box[0], f"[robust] {name} must be a [low, high] box with 0 < low <= high, "
+                           f"got {getattr(r, name)!r}")
+    _check(math.isfinite(spec.debug.sleep) and spec.debug.sleep >= 0,
+           f"[debug] sleep must be finite and >= 0 s, got {spec.debug.sleep!r}")
+    _design_checks(spec)
+    _budget.check(estimate(spec))
+
+
+def _design_checks(spec: Spec) -> None:
+    """The checks that need the design (Condition 1 and the other checks of the starting
+    gains, the parametrisation, the loss terms, the optimiser): all before anything is
+    sampled or compiled."""
+    from .optimize import make_optimizer
+    from .problem import base_config, make_loss, pole_map
+
+    base_config(spec)
+    pole_map(spec)
+    make_loss(spec)
+    make_optimizer(spec.optimizer)
+
+
+#: the RK4 step of the Section 5 comparison's continuous-time law (s)
+SECTION5_CONTINUOUS_DT = 1e-3
+
+
+def _multiple(where: str, value: float, dt: float, horizon: bool = False) -> None:
+    """``value`` (s) a positive integer multiple of ``dt`` (s); a ``horizon`` of more steps
+    than a trajectory may take is left to the estimate, which refuses it with the work."""
+    if horizon and _budget.too_many_steps(value, dt):
+        return
+    try:
+        steps_for(value, dt, name=where)
+    except FasjaxError as exc:
+        raise SpecError(str(exc)) from None
+
+
+#: the scenario ranges: (name, sign of the values: "any", "nonneg" or "positive", unit)
+_RANGES: tuple[tuple[str, str, str], ...] = (
+    ("sinusoid_amplitude", "nonneg", "m/s^2"), ("sinusoid_frequency", "positive", "rad/s"),
+    ("gust_size", "any", "m/s^2"), ("gust_duration", "positive", "s"),
+    ("bias_size", "any", "m/s^2"), ("mass", "positive", "kg"),
+    ("inertia", "positive", "kg m^2"))
+
+
+def _scenarios(sc: Scenarios) -> None:
+    """The batch distributions: 6-vectors and [low, high] ranges of finite numbers."""
+    _spec.vector("[scenarios] x0_base", list(sc.x0_base), 6)
+    scale = _spec.vector("[scenarios] x0_scale", list(sc.x0_scale), 6)
+    _check(all(v >= 0 for v in scale), f"[scenarios] x0_scale must be 6 standard deviations "
+                                       f">= 0 (m, m, rad, m/s, m/s, rad/s), got {sc.x0_scale!r}")
+    for name, sign, unit in _RANGES:
+        lo, hi = _spec.pair(f"[scenarios] {name}", list(getattr(sc, name)))
+        bad = lo < 0 if sign == "nonneg" else lo <= 0 if sign == "positive" else False
+        _check(not bad, f"[scenarios] {name} must be a range of values "
+                        f"{'>= 0' if sign == 'nonneg' else '> 0'} {unit}, got "
+                        f"{getattr(sc, name)!r}")
+
+
+#: floats of one training trajectory's draws (x0, sinusoid, gust, bias, true plant)
+DRAW_FLOATS = 6 + 12 + 9 + 3 + 3
+#: parameters of theta at most (poles, eps per channel, mu, Q's factors)
+THETA_SIZE = 16
+
+
+def estimate(spec: Spec) -> _budget.Estimate:
+    """What ``spec`` costs: the training iterations (gradients at
+    :data:`fasjax._budget.GRADIENT_COST`) on every seed of the race, the derivative-free
+    baselines at their budget, the robust rounds, the test batch and Section 5 for every
+    gain set compared; the batches' draws and the rollouts in flight in memory."""
+    s, o, b, r = spec.simulation, spec.optimizer, spec.baseline, spec.robust
+    gc = _budget.GRADIENT_COST
+    n = _budget.steps(s.t_final, s.dt)
+    train = _budget.as_float(o.iterations) * spec.train.batch * gc
+    per_seed = train * (1.0 + len(b.methods) * b.budget_factor)
+    sets = 3 + len(b.methods) + (1 if r.enabled else 0)
+    work = [(b.seeds * per_seed, n, 1.0),
+            (sets * _budget.as_float(spec.test.batch), n, 1.0)]
+    if b.seeds > 1:
+        work.append((b.seeds * (1 + len(b.methods)) * _budget.as_float(spec.test.batch), n,
+                     1.0))
+    if spec.test.section5:
+        t5 = spec.test.section5_t_final
+        n5 = _budget.steps(t5, min(s.dt, SECTION5_CONTINUOUS_DT))
+        work += [(2 * sets, n5, 1.0)]
+    if r.enabled:
+        search = _budget.as_float(r.starts) * r.search_steps * gc
+        descent = _budget.as_float(r.steps) * (spec.train.batch + r.keep) * gc
+        work += [(r.rounds * (search + descent), n, 1.0), (3 * search, n, 1.0)]
+    batch = max(spec.train.batch, spec.test.batch, r.starts if r.enabled else 0)
+    tangents = {"forward": THETA_SIZE + 1, "forward_K": 7, "reverse": 2}[spec.gradient.mode]
+    flight = min(batch, s.block) * _budget.TRAJECTORY_BYTES * tangents
+    if spec.gradient.mode == "reverse":  # the checkpointed carries
+        flight += min(batch, s.block) * 2 * math.sqrt(min(n, 1e300)) * _budget.TRAJECTORY_BYTES
+    memory = _budget.RUNTIME_BYTES + 3 * 8.0 * DRAW_FLOATS * _budget.as_float(batch) + flight
+    c = _budget.count_text
+    detail = (f"{c(o.iterations)} iterations x {c(spec.train.batch)} trajectories x "
+              f"{c(n)} steps, gradients at {gc:g} rollouts, x {c(b.seeds)} seed(s), baselines"
+              f", test batch and comparisons")
+    return _budget.estimate(
+        "tune", work, peak_bytes=memory, detail=detail,
+        extra_seconds=b.seeds * _budget.as_float(o.iterations) * spec.debug.sleep,
+        counts=[("steps per trajectory", n),
+                ("steps per Section 5 trajectory",
+                 _budget.steps(spec.test.section5_t_final, min(s.dt, SECTION5_CONTINUOUS_DT))
+                 if spec.test.section5 else 0.0), ("iterations", o.iterations),
+                ("[train] batch", spec.train.batch), ("[test] batch", spec.test.batch)])
 
 
 def spec_dict(spec: Spec) -> dict[str, Any]:

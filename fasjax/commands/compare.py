@@ -48,7 +48,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from .._spec import enable_precision
+    from ..cli import announce
     from ..compare import load_spec, run_compare
+    from ..compare._spec import estimate
 
     overrides, names = {}, {}
     for dest, (key, flag) in _OPTIONS.items():
@@ -58,6 +60,8 @@ def run(args: argparse.Namespace) -> int:
             value = [c.strip() for c in value.split(",") if c.strip()]
         overrides[key] = value
     spec = load_spec(args.spec, overrides=overrides, names=names)
+    if announce(args, estimate(spec)):
+        return 0
     enable_precision(spec["precision"])
     run_compare(spec, args.out, fresh=args.fresh, quiet=args.quiet,
                 command="fasjax " + " ".join(shlex.quote(a) for a in sys.argv[1:]))

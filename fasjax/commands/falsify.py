@@ -24,10 +24,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from .._spec import enable_precision
+    from ..cli import announce
     from ..falsify import falsify, load_spec
+    from ..falsify._spec import estimate
 
     spec = load_spec(args.spec, overrides={"precision": args.precision,
                                            "budget": args.budget, "seeds": args.seeds})
+    if announce(args, estimate(spec)):
+        return 0
     enable_precision(spec["precision"])
     falsify(spec, args.out, fresh=args.fresh, quiet=args.quiet,
             command="fasjax " + " ".join(shlex.quote(a) for a in sys.argv[1:]))

@@ -114,16 +114,23 @@ def _argv() -> list[str] | None:
 
 def run(args: argparse.Namespace) -> int:
     """Run the reproduction (or the audit); 0 on success."""
+    from ..cli import announce
+
     if args.audit:
+        from ..reproduce._audit import AuditSettings
         from ..reproduce._pipeline import audit
 
-        audit(args.out, t_final=args.audit_t_final,
-              dt=_DEFAULTS.dt if args.dt is None else args.dt, quiet=args.quiet,
-              fresh=args.fresh)
+        dt = _DEFAULTS.dt if args.dt is None else args.dt
+        if announce(args, AuditSettings(t_final=args.audit_t_final, dt=dt).estimate()):
+            return 0
+        audit(args.out, t_final=args.audit_t_final, dt=dt, quiet=args.quiet, fresh=args.fresh)
         return 0
     from ..reproduce._pipeline import reproduce
+    from ..reproduce._settings import estimate
 
     settings = settings_from_args(args)
+    if announce(args, estimate(settings)):
+        return 0
     reproduce(settings, args.out, command=_command_line(_argv()), quiet=args.quiet,
               fresh=args.fresh)
     return 0

@@ -79,6 +79,8 @@ def _from_environment(args: Any) -> None:
 
 def run(args: Any) -> int:
     from fasjax import sweep
+    from fasjax.cli import announce
+    from fasjax.sweep.budget import estimate
     from fasjax.sweep.launch import Distributed, Launch, launch, report
     from fasjax.sweep.workers import parse_workers, worker_place
 
@@ -94,15 +96,20 @@ def run(args: Any) -> int:
         if args.spec == "resume":
             if len(args.folders) != 1:
                 raise UsageError("`fasjax sweep resume DIR` takes one folder")
-            if how.distributed.requested:
+            if how.distributed.requested and not args.dry_run:
                 how.distributed.start()
             spec = sweep.stored_spec(args.folders[0])
+            if announce(args, estimate(spec.data)):
+                return 0
             if args.precision not in (None, spec.precision):
                 raise UsageError(f"the sweep in {args.folders[0]!r} runs in {spec.precision}; "
                                  f"--precision {args.precision} would make it another sweep")
             return launch(spec, args.folders[0], how)
         if args.spec == "report" and len(args.folders) != 1:
             raise UsageError("`fasjax sweep report DIR` takes one folder")
+        if args.dry_run:  # no simulation: the estimate is the stored spec's
+            announce(args, estimate(sweep.stored_spec(args.folders[0]).data))
+            return 0
         report(args.folders[0], tuple(args.folders[1:]), figures=not args.no_figures)
         return 0
     if args.folders:
@@ -110,7 +117,9 @@ def run(args: Any) -> int:
                          "folder is given with --out DIR")
     if not args.out:
         raise UsageError("--out DIR is required: the folder for the results")
-    if how.distributed.requested:
+    if how.distributed.requested and not args.dry_run:
         how.distributed.start()  # before the spec is read: that already touches JAX
     spec = sweep.load_spec(args.spec, overrides={"precision": args.precision})
+    if announce(args, estimate(spec.data)):
+        return 0
     return launch(spec, args.out, how)

@@ -30,8 +30,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     import tuning
     from fasjax._spec import enable_precision
+    from tuning.spec import estimate
+
+    from ..cli import announce
 
     spec = tuning.load_spec(args.spec, overrides={"simulation.precision": args.precision})
+    if announce(args, estimate(spec)):
+        return 0
     enable_precision(spec.simulation.precision)
     try:
         tuning.tune(spec, args.out, progress=not args.quiet, fresh=args.fresh,

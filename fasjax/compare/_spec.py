@@ -21,7 +21,7 @@ import pathlib
 from collections.abc import Mapping
 from typing import Any
 
-from .. import _spec
+from .. import _budget, _spec
 from .._config import paper_setup
 from .._io import gains_from_document
 from .._simulate import steps_for
@@ -71,6 +71,8 @@ def spec_from_dict(doc: Mapping[str, Any], base_dir: str | os.PathLike = ".", *,
                   f"{at('batch.state_scale')} must be >= 0, got {b['state_scale']}")
     out["batch"] = b
     for key, value in (("t_final", out["t_final"]), ("batch.t_final", b["t_final"])):
+        if _budget.too_many_steps(value, out["dt"]):
+            continue  # refused below, with the estimate
         try:
             steps_for(value, out["dt"], name=at(key))
         except FasjaxError as exc:
@@ -87,7 +89,34 @@ def spec_from_dict(doc: Mapping[str, Any], base_dir: str | os.PathLike = ".", *,
     out["controllers"] = parse_controllers(controllers, pathlib.Path(base_dir),
                                            where=at("controllers"),
                                            check=check)
+    _budget.check(estimate(out))
     return out
+
+
+#: floats of one Monte-Carlo trajectory's draws (x0, sinusoid, gust, bias, true plant)
+DRAW_FLOATS = 6 + 12 + 9 + 3 + 3
+#: the paper scenario's recorded samples: every 10 ms
+SAMPLE_PERIOD = 0.01
+
+
+def estimate(spec: Mapping[str, Any]) -> _budget.Estimate:
+    """What a compare spec (its normal form) costs: every controller on the paper's scenario
+    (its trajectory kept every 10 ms) and on the Monte-Carlo batch (metrics only)."""
+    k = len(spec["controllers"])
+    dt, n = spec["dt"], spec["batch"]["n"]
+    paper = _budget.steps(spec["t_final"], dt)
+    batch = _budget.steps(spec["batch"]["t_final"], dt)
+    samples = paper / max(1.0, round(SAMPLE_PERIOD / dt))
+    memory = (_budget.RUNTIME_BYTES + 2 * samples * _budget.SAMPLE_BYTES
+              + 3 * 8.0 * DRAW_FLOATS * _budget.as_float(n)
+              + min(n, 2048) * _budget.TRAJECTORY_BYTES)
+    c = _budget.count_text
+    return _budget.estimate(
+        "compare", [(k, paper, 1.0), (k * _budget.as_float(n), batch, 1.0)], peak_bytes=memory,
+        detail=f"{k} controller(s) x ({c(paper)} steps + {c(n)} trajectories x {c(batch)} "
+               "steps)",
+        counts=[("steps per trajectory of the paper scenario", paper),
+                ("steps per trajectory of the batch", batch), ("batch.n", n)])
 
 
 def load_spec(path: str | os.PathLike | None = None, *,

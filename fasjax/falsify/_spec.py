@@ -33,7 +33,7 @@ import pathlib
 from collections.abc import Mapping
 from typing import Any
 
-from .. import _spec
+from .. import _budget, _spec
 from .._io import gains_from_document
 from .._setup import config_from_setup, normalise_setup
 from .._simulate import steps_for
@@ -160,7 +160,8 @@ def spec_from_dict(doc: Mapping[str, Any], base_dir: str | os.PathLike = ".") ->
     out["horizon"] = _spec.positive("horizon", doc.get("horizon", 20.0), "s")
     out["dt"] = _spec.positive("dt", doc.get("dt", 1e-3), "s")
     try:
-        steps_for(out["horizon"], out["dt"], name="horizon")
+        if not _budget.too_many_steps(out["horizon"], out["dt"]):  # else: refused below
+            steps_for(out["horizon"], out["dt"], name="horizon")
     except FasjaxError as exc:
         raise SpecError(str(exc)) from None
     out["precision"] = _spec.precision("precision", doc.get("precision", "float32"))
@@ -192,7 +193,50 @@ def spec_from_dict(doc: Mapping[str, Any], base_dir: str | os.PathLike = ".") ->
     out["controllers"] = parse_controllers(doc.get("controllers", ["fas"]), pathlib.Path(base_dir),
                                            check=lambda g: config_from_setup(
                                                setup, **gains_from_document(g)))
+    _budget.check(estimate(out))
     return out
+
+
+def space_size(space: Mapping[str, Any]) -> int:
+    """Coordinates of a point of the search space: 3 channels x (sin, cos per frequency, and
+    a bias), the true mass and inertia where they vary, the initial state's 6 entries."""
+    per_channel = 2 * space["frequencies"] + (1 if space["bias"] else 0)
+    return 3 * per_channel + (space["mass"] is not None) + (space["inertia"] is not None) + 6
+
+
+#: floats a call keeps per point beside the point itself (the smooth and exact objectives,
+#: admissibility, timing)
+CALL_FLOATS = 4
+
+
+def estimate(spec: Mapping[str, Any]) -> _budget.Estimate:
+    """What a falsify spec (its normal form) costs: every search's budget of rollouts, the
+    gradient's calibration and each worst case re-simulated; in memory, each search's calls
+    (kept, and rewritten to its cache after every call) and the rollouts in flight; the
+    rewriting of the caches, whose size grows with every call, in time."""
+    n = _budget.steps(spec["horizon"], spec["dt"])
+    pairs = len(spec["controllers"]) * len(spec["properties"])
+    searches = pairs * len(spec["methods"]) * len(spec["seeds"])
+    budget, batch = _budget.as_float(spec["budget"]), spec["batch"]
+    grad = "gradient" in spec["methods"]
+    cost = spec["gradient_cost"] if spec["gradient_cost"] != "auto" else _budget.GRADIENT_COST
+    dim = space_size(spec["space"])
+    floats = dim + CALL_FLOATS + (dim if grad else 0)
+    work = [(searches * budget, n, 1.0), (pairs, n, 1.0)]
+    if grad and spec["gradient_cost"] == "auto":
+        work.append((pairs * batch * (1.0 + _budget.GRADIENT_COST), n, 1.0))
+    calls = budget / (batch * max(1.0, cost if grad else 1.0))
+    written = searches * 0.5 * calls * calls * batch * floats * 8.0
+    flight = batch * _budget.TRAJECTORY_BYTES * (2 if grad else 1)
+    if grad and spec["gradient"] == "reverse":  # the stored RK4 stages of the horizon
+        flight += batch * n * 4 * 6 * 8.0
+    memory = _budget.RUNTIME_BYTES + 3 * budget * floats * 8.0 + flight
+    c = _budget.count_text
+    return _budget.estimate(
+        "falsify", work, peak_bytes=memory, files=searches + 8,
+        detail=f"{searches} search(es) x {c(budget)} rollouts x {c(n)} steps",
+        extra_seconds=written / _budget.WRITE_BYTES_PER_SECOND,
+        counts=[("steps per trajectory", n), ("budget", budget)])
 
 
 def parse_spec(text: str, base_dir: str | os.PathLike = ".", source: str = "spec",

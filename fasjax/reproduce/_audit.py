@@ -18,6 +18,7 @@ import numpy as np
 from jax.scipy.linalg import expm
 from jax.typing import ArrayLike
 
+from .. import _budget
 from .._config import STATED_X_POLES, STATED_Z_POLES, Config, paper_setup
 from .._controller import controller_from_gains, make_controller, x_dddot_eq11, x_ddot_eq10
 from .._derivatives import time_derivatives
@@ -57,6 +58,19 @@ class AuditSettings:
                 raise ConfigError(f"{name} must be a finite number > 0, got {v!r}")
         if self.dt >= self.t_final / 4 or self.stiff_dt >= self.stiff_t_final / 4:
             raise ConfigError("the audit needs at least 4 steps per horizon")
+        _budget.check(self.estimate())
+
+    def estimate(self) -> _budget.Estimate:
+        """What the audit costs: about 16 trajectories over the horizon kept at every step,
+        4 of them at dt / 2, and the stiffness check's runs."""
+        n = _budget.steps(self.t_final, self.dt)
+        stiff = _budget.steps(self.stiff_t_final, self.stiff_dt)
+        c = _budget.count_text
+        return _budget.estimate(
+            "reproduce --audit", [(16, n, 1.0), (4, 2 * n, 1.0), (4, stiff, 1.0)],
+            peak_bytes=_budget.RUNTIME_BYTES + 4 * 2 * n * _budget.SAMPLE_BYTES,
+            detail=f"about 24 trajectories of up to {c(2 * n)} steps, kept at every step",
+            counts=[("steps per trajectory", 2 * n), ("steps per stiff trajectory", stiff)])
 
 
 def _starts(cfg: Config) -> np.ndarray:

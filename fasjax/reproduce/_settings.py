@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from .. import _spec
+from .. import _budget, _spec
 from .._config import GAIN_PRESETS, Config, paper_setup
 from .._io import load_gains
 from .._reference import state_on_reference
@@ -152,6 +152,7 @@ class ReproduceSettings:
                             f"{n} (t_final / dt)")
         steps_for(self.sens_t_final, self.dt, name="sensitivity_t_final")
         base_config(self)  # p_method, eq19, Condition 1 for mu: checked by Config
+        _budget.check(estimate(self))
 
     @property
     def sens_t_final(self) -> float:
@@ -163,6 +164,37 @@ class ReproduceSettings:
 
     def as_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
+
+
+#: the sensitivity table's runs per gain set and eq. (19) form (nominal, 2 P methods x the
+#: mu fractions), and its starts (the named ones; with ``full`` also 16 random ones)
+SENSITIVITY_RUNS = {False: 1 + 2 * 5, True: 1 + 2 * 11}
+SENSITIVITY_STARTS = {False: len(INITIAL_STATES), True: len(INITIAL_STATES) + 16}
+
+
+def estimate(settings: ReproduceSettings) -> _budget.Estimate:
+    """What a reproduction costs: each case's trajectory (kept every ``save_every`` steps, in
+    memory until the figures are drawn; the registered baselines too with ``compare``) and
+    the sensitivity table's batches."""
+    from ..controllers import controller_names
+
+    cases = 2 + (settings.gains_file is not None) + (
+        sum(n not in ("fas", "fas_nominal") for n in controller_names()) if settings.compare
+        else 0)
+    n = _budget.steps(settings.t_final, settings.dt)
+    work = [(cases, n, 1.0)]
+    if settings.sensitivity:
+        runs = (2 + (settings.gains_file is not None)) * (2 if settings.full else 1) * \
+            SENSITIVITY_RUNS[settings.full]
+        work.append((runs * SENSITIVITY_STARTS[settings.full],
+                     _budget.steps(settings.sens_t_final, settings.dt), 1.0))
+    samples = n / settings.save_every + 1
+    memory = _budget.RUNTIME_BYTES + 2 * cases * samples * _budget.SAMPLE_BYTES
+    c = _budget.count_text
+    return _budget.estimate(
+        "reproduce", work, peak_bytes=memory,
+        detail=f"{cases} case(s) x {c(n)} steps, kept every {settings.save_every}"
+               + (", and the sensitivity table" if settings.sensitivity else ""))
 
 
 #: the settings a reproduce spec may hold: the fields of :class:`ReproduceSettings`

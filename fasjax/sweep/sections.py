@@ -9,12 +9,14 @@ import pathlib
 from collections.abc import Mapping
 from typing import Any
 
+from .. import _budget
 from .._io import gains_from_document
 from .._setup import SETUP_GRID_KEYS, config_from_setup, normalise_setup
 from .._simulate import steps_for
 from .._spec import PRECISIONS, check_keys, number, table, unknown
 from .._spec import integer as _integer
 from ..controllers import parse_controllers
+from .budget import estimate
 from .schema import (
     DIAGNOSTICS,
     FAMILIES,
@@ -127,7 +129,8 @@ def normalise(raw: Mapping[str, Any], base_dir: str | pathlib.Path = ".") -> dic
     out["horizon"] = number("horizon", g["horizon"])
     out["dt"] = number("dt", g["dt"])
     try:
-        steps_for(out["horizon"], out["dt"], name="horizon")
+        if not _budget.too_many_steps(out["horizon"], out["dt"]):  # else: refused below
+            steps_for(out["horizon"], out["dt"], name="horizon")
     except (ValueError, TypeError) as exc:
         raise SpecError(str(exc)) from None
     if g["precision"] not in PRECISIONS:
@@ -151,5 +154,35 @@ def normalise(raw: Mapping[str, Any], base_dir: str | pathlib.Path = ".") -> dic
     out["setup"] = normalise_setup(g["setup"])
     out["controllers"] = _controllers(g["controllers"], out["setup"], base_dir)
     out["families"] = _families(g["families"], out["setup"], out["dt"])
+    # the size first, from the axes' lengths alone (validating a value can take milliseconds)
+    _budget.check(estimate({**out, "grid": _grid_shape(g["grid"])}))
     out["grid"] = _grid(g["grid"], out["setup"], out["families"])
+    _control_periods(out)
+    _budget.check(estimate(out))
     return out
+
+
+def _control_periods(out: Mapping[str, Any]) -> None:
+    """The sample-and-hold periods of ``[setup]`` and of a ``setup.control_period`` axis:
+    positive integer multiples of dt."""
+    where = {"setup.control_period": out["setup"].get("control_period")}
+    for axis in out["grid"]:
+        if axis["axis"] == "setup.control_period":
+            where.update({f"grid.'setup.control_period' value {v:g}": v for v in axis["values"]})
+    for name, v in where.items():
+        if v is not None:
+            try:
+                steps_for(v, out["dt"], name=name)
+            except ValueError as exc:
+                raise SpecError(str(exc)) from None
+
+
+def _grid_shape(raw: Any) -> list[dict[str, Any]]:
+    """Placeholder axes of the raw grid's lengths (none where it is malformed: the full
+    check reports that)."""
+    if isinstance(raw, list):
+        raw = {i: a.get("values") if isinstance(a, Mapping) else None
+               for i, a in enumerate(raw)}
+    if not isinstance(raw, Mapping):
+        return []
+    return [{"axis": "", "values": [0] * len(v)} for v in raw.values() if isinstance(v, list)]
