@@ -69,7 +69,7 @@ def read_record(path: str | os.PathLike) -> FolderRecord | None:
         doc = json.loads(meta.read_text(encoding="utf-8"))
     except FileNotFoundError:
         return None
-    except (json.JSONDecodeError, UnicodeDecodeError, RecursionError, OSError):
+    except (ValueError, RecursionError, OSError):  # not JSON (or not UTF-8), too deep
         raise ResultsFolderError(f"{str(meta)!r} is not a fasjax results record; choose "
                                  "another --out folder") from None
     try:
@@ -273,7 +273,7 @@ def read_json_cache(path: str | os.PathLike, *, set_aside: bool = True) -> dict 
         doc = json.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError:
         return None
-    except (json.JSONDecodeError, UnicodeDecodeError, RecursionError, OSError):
+    except (ValueError, RecursionError, OSError):  # not JSON (or not UTF-8), too deep
         return _bad(path, set_aside)
     if not isinstance(doc, dict):
         return _bad(path, set_aside)

@@ -122,7 +122,11 @@ def _real(where: str, v: Any) -> float:
     """A finite real number from a gains document (a boolean or a string is not one)."""
     if isinstance(v, bool) or not isinstance(v, int | float):
         raise ConfigTypeError(f"{where} must be a number, got {v!r}")
-    f = float(v)
+    try:
+        f = float(v)
+    except OverflowError:
+        raise ConfigError(f"{where} must be finite, got an integer of {len(str(v))} "
+                          "digits") from None
     if not math.isfinite(f):
         raise ConfigError(f"{where} must be finite, got {v!r}")
     return f
@@ -251,10 +255,10 @@ def load_gains(path: str | os.PathLike) -> dict[str, Any]:
         raise InputFileError(f"gains file {str(p)!r} does not exist") from None
     except IsADirectoryError:
         raise InputFileError(f"gains file {str(p)!r} is a folder, not a file") from None
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"gains file {str(p)!r} is not valid JSON: {exc}") from None
     except RecursionError:
         raise ConfigError(f"gains file {str(p)!r} is nested too deeply") from None
+    except ValueError as exc:  # not JSON, not UTF-8, or an integer of over 4300 digits
+        raise ConfigError(f"gains file {str(p)!r} is not valid JSON: {exc}") from None
     except OSError as exc:
         raise InputFileError(f"cannot read the gains file {str(p)!r}: "
                              f"{exc.strerror or exc}") from None

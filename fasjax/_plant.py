@@ -10,11 +10,13 @@ from __future__ import annotations
 from typing import Any, cast
 
 import jax.numpy as jnp
+import numpy as np
 from jax import Array
 from jax.typing import ArrayLike
 
 from ._math import sincos
 from ._pytree import pytree_dataclass
+from .errors import ConfigError, ConfigTypeError
 
 STATE_NAMES: tuple[str, ...] = ("x", "z", "theta", "xdot", "zdot", "thetadot")
 INPUT_NAMES: tuple[str, ...] = ("u1", "u2")
@@ -30,11 +32,41 @@ class PlantParams:
         gravity: gravitational acceleration g in m/s^2.
 
     Each field may be a scalar or an array with a leading batch axis (model mismatch sweeps).
+    Given as Python numbers or NumPy arrays, each must be finite and > 0 everywhere
+    (:class:`~fasjax.errors.ConfigError` otherwise, as for :class:`fasjax.Config`); traced
+    and JAX-array values are not inspected.
     """
 
     mass: ArrayLike = 1.0
     inertia: ArrayLike = 0.01
     gravity: ArrayLike = 9.8
+
+    def __post_init__(self) -> None:
+        for name, unit in (("mass", "kg"), ("inertia", "kg m^2"), ("gravity", "m/s^2")):
+            _check_positive(name, getattr(self, name), unit)
+
+
+def _check_positive(name: str, value: Any, unit: str) -> None:
+    """Refuse a concrete (Python or NumPy) value that is not finite and > 0 everywhere;
+    anything else (a tracer, a JAX array, a placeholder leaf of a tree operation) passes."""
+    if isinstance(value, bool) or isinstance(value, np.ndarray | np.generic) and \
+            value.dtype == np.bool_:
+        raise ConfigTypeError(f"PlantParams.{name} must be a number in {unit}, got {value!r}")
+    if isinstance(value, int | float):
+        try:
+            arr = np.asarray(float(value))
+        except OverflowError:
+            arr = np.asarray(np.inf)
+    elif isinstance(value, np.ndarray | np.generic) and (
+            np.issubdtype(value.dtype, np.integer) or np.issubdtype(value.dtype, np.floating)):
+        arr = np.asarray(value)
+    else:
+        return
+    bad = ~(np.isfinite(arr) & (arr > 0))
+    if np.any(bad):
+        where = f" (entry {np.argwhere(bad)[0].tolist()})" if arr.ndim else ""
+        raise ConfigError(f"PlantParams.{name} must be finite and > 0 {unit} everywhere, got "
+                          f"{float(arr[bad].ravel()[0])!r}{where}")
 
 
 def thrusts_from_inputs(u: Array, mass: ArrayLike, inertia: ArrayLike) -> tuple[Array, Array]:

@@ -182,8 +182,30 @@ def make_scenarios(cfg: Config, x0s: Any, disturbances: Any = None, *, plants: A
                 raise ConfigError(f"plants.{name} must be > 0 everywhere")
     if sensors is not None:
         _batch_size_of(sensors, "sensors", batch)
-    scen = Scenario(x0=x0s, disturbance=dist, plant=plant, sensor=sensors)
-    return cast_tree(scen, dtype)
+    scen = cast_tree(Scenario(x0=x0s, disturbance=dist, plant=plant, sensor=sensors), dtype)
+    if scen.disturbance is not None:
+        _check_disturbance_shape(scen.disturbance, batch, np.dtype(dtype))
+    return scen
+
+
+def _check_disturbance_shape(dist: Any, batch: int, dtype: Any) -> None:
+    """``d(t)`` of every trajectory must be the 3 values (d1, d2, d3): traced once (no
+    computation), so that a mis-shaped leaf is named here rather than deep in the rollout."""
+    def per_trajectory(d: Any) -> Array:
+        return jnp.asarray(d(jnp.zeros((), dtype)))
+
+    try:
+        out = jax.eval_shape(jax.vmap(per_trajectory), dist)
+    except (TypeError, ValueError, IndexError) as exc:
+        reason = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        shapes = [np.shape(a) for a in jax.tree_util.tree_leaves(dist)]
+        raise ConfigError(f"disturbances: d(t) of one trajectory cannot be evaluated with "
+                          f"leaves of shapes {shapes} ({reason}); each leaf needs the batch "
+                          f"axis {batch} first, then the shape the disturbance's fields "
+                          "document (e.g. (B, 3))") from None
+    if getattr(out, "shape", None) != (batch, 3):
+        raise ConfigError(f"disturbances: d(t) of one trajectory must be the 3 values (d1, d2, "
+                          f"d3), got shape {tuple(getattr(out, 'shape', ()))[1:]}")
 
 
 def pad_batch(scen: Scenario, multiple: int) -> tuple[Scenario, int]:
@@ -216,6 +238,9 @@ def rollout(shared: Shared, scen: Scenario, options: Options,
     """Batched rollout (differentiable): ``(metrics, trajectories)`` as JAX arrays, each
     with the batch of ``scen`` as leading axis. Pads to whole blocks on every device."""
     devices = tuple(jax.local_devices()) if devices is None else tuple(devices)
+    if not devices:
+        raise ConfigError("devices must name at least one device (None: all local devices), "
+                          "got none")
     batch = scen.x0.shape[0]
     block = block_size(-(-batch // len(devices)), options.block)
     opts = options._replace(block=block)

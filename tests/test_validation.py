@@ -27,7 +27,7 @@ X0 = np.zeros(6)
     ({"mass": 0.0}, r"mass must be finite and > 0"),
     ({"inertia": -0.01}, r"inertia must be finite and > 0"),
     ({"gravity": float("nan")}, r"gravity must be finite"),
-    ({"plant": fj.PlantParams(mass=-1.0)}, r"plant.mass must be finite and > 0"),
+    ({"plant": "heavy"}, r"plant must be a fasjax.PlantParams"),
     ({"eq19": "typo"}, r"eq19 must be one of"),
     ({"p_method": "cholesky"}, r"p_method must be one of"),
     ({"control_period": -0.01}, r"control_period must be finite and > 0"),

@@ -186,6 +186,11 @@ def spec_from_dict(doc: Mapping[str, Any], base_dir: str | os.PathLike = ".") ->
     out["smooth_p"] = _spec.bounded("smooth_p", doc.get("smooth_p", 32.0), low=1.0,
                                     high=1000.0)
     out["setup"] = normalise_setup(doc.get("setup", {}), disturbance=False, x0_default=None)
+    if out["setup"].get("control_period") is not None:
+        try:
+            steps_for(out["setup"]["control_period"], out["dt"], name="setup.control_period")
+        except FasjaxError as exc:
+            raise SpecError(str(exc)) from None
     out["space"] = _space(doc.get("space", {}))
     out["properties"] = _properties(doc.get("properties"), out["horizon"], out["dt"])
     out["options"] = _options(doc.get("options", {}), out["methods"])
