@@ -29,6 +29,7 @@ import os
 import pathlib
 import shutil
 import zipfile
+import zlib
 from collections.abc import Mapping
 from typing import Any
 
@@ -43,6 +44,11 @@ FOLDER_FORMAT = "fasjax-results/1"
 #: records written before the command was named in them
 _LEGACY_FORMATS = {"fasjax-sweep-results/1": "sweep"}
 CHECKSUM_KEY = "__sha256__"
+#: what reading a damaged ``.npz`` can raise (a truncated or bit-flipped zip archive: a bad
+#: header, CRC or compression method, a short read, an impossible array header)
+NPZ_ERRORS: tuple[type[BaseException], ...] = (
+    zipfile.BadZipFile, ValueError, OSError, EOFError, KeyError, NotImplementedError,
+    RuntimeError, zlib.error, MemoryError, OverflowError)
 
 
 def _is_temporary(name: str) -> bool:
@@ -166,11 +172,7 @@ class ResultsFolder:
             self.discard()
             resume = False
         if not resume:
-            try:
-                self.path.mkdir(parents=True, exist_ok=True)
-            except OSError as exc:
-                raise ResultsFolderError(f"cannot create the output folder "
-                                         f"{str(self.path)!r}: {exc.strerror or exc}") from None
+            make_folder(self.path, "output folder")
             # the record first: processes starting together must find it first
             atomic_write_json(self.path / RECORD, {
                 "format": FOLDER_FORMAT, "command": self.command, "hash": self.hash,
@@ -197,6 +199,18 @@ class ResultsFolder:
 
 # ---------------------------------------------------------------------------------------
 # checksummed caches
+def make_folder(path: str | os.PathLike, what: str = "results folder") -> pathlib.Path:
+    """Create the folder ``path`` (and its parents); a file in the way, a read-only or full
+    disk raise :class:`ResultsFolderError` naming it."""
+    path = pathlib.Path(path)
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ResultsFolderError(f"cannot create the {what} {str(path)!r}: "
+                                 f"{exc.strerror or exc}") from None
+    return path
+
+
 def quarantine(path: str | os.PathLike) -> pathlib.Path | None:
     """Move a damaged file aside, its suffix replaced by ``.bad`` (kept for inspection);
     returns the new path, or None if the file had gone meanwhile."""
@@ -243,7 +257,7 @@ def read_npz(path: str | os.PathLike, *,
             arrays = {k: z[k] for k in z.files}
     except FileNotFoundError:
         return None
-    except (zipfile.BadZipFile, ValueError, OSError, EOFError, KeyError):
+    except NPZ_ERRORS:
         return _bad(path, set_aside)
     stored = arrays.pop(CHECKSUM_KEY, None)
     if stored is None or str(stored) != _digest(arrays):

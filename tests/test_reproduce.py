@@ -17,6 +17,7 @@ import matplotlib.image  # noqa: E402
 
 import fasjax as fj  # noqa: E402
 from fasjax import controllers  # noqa: E402
+from fasjax._folder import write_json_cache  # noqa: E402
 from fasjax.cli import main  # noqa: E402
 from fasjax.reproduce import (  # noqa: E402
     FIGURES,
@@ -253,7 +254,7 @@ def test_sensitivity_resumes_without_recomputing(tmp_path, monkeypatch):
     doc = json.loads(cache.read_text())
     for key in list(doc["runs"])[:3]:  # as if killed before these were written
         del doc["runs"][key]
-    cache.write_text(json.dumps(doc))
+    write_json_cache(cache, doc)
     again = _sensitivity.run_sensitivity(settings, cache)
     assert len(calls) == n + 3
     assert json.dumps(again, sort_keys=True, default=str) == json.dumps(

@@ -14,14 +14,13 @@ import dataclasses
 import math
 import os
 import pathlib
-import zipfile
 from typing import Any
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from fasjax._folder import read_npz, write_npz
+from fasjax._folder import NPZ_ERRORS, read_npz, write_npz
 from fasjax.errors import ResultsFolderError
 
 FORMAT = "fasjax-tune-checkpoint/1"
@@ -98,6 +97,13 @@ def save(path: str | pathlib.Path, state: TrainState, spec_hash: str) -> None:
     write_npz(path, arrays)
 
 
+def resumable(path: str | pathlib.Path) -> bool:
+    """Whether the checkpoint ``path`` or the one kept before it reads back whole (without
+    setting a damaged one aside: :func:`load` does that)."""
+    return any(read_npz(p, set_aside=False) is not None for p in (pathlib.Path(path),
+                                                                    previous(path)))
+
+
 def previous(path: str | pathlib.Path) -> pathlib.Path:
     """Where the checkpoint before ``path`` is kept."""
     path = pathlib.Path(path)
@@ -116,7 +122,7 @@ def check_hash(path: str | pathlib.Path, spec_hash: str, differences: str = "") 
     left to :func:`load`, which sets it aside."""
     try:
         found = read_hash(path)
-    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile):
+    except NPZ_ERRORS:
         return
     if found != spec_hash:
         what = f"; {differences}" if differences else ""

@@ -39,6 +39,7 @@ import numpy as np
 import optax
 
 from fasjax import _spec
+from fasjax._folder import read_npz
 from fasjax._io import atomic_write_text
 from fasjax.errors import SpecError
 
@@ -188,8 +189,9 @@ def _save(out: pathlib.Path, state: ckpt.TrainState, h: str) -> None:
 
 
 def _non_finite(what: str, it: int, loss: float, path: pathlib.Path, h: str) -> NonFiniteError:
-    kept = (f"the last good checkpoint (iteration {ckpt_iteration(path, h)}) is kept in "
-            f"{path}" if path.exists() else "no checkpoint had been written yet")
+    at = ckpt_iteration(path, h)
+    kept = (f"the last good checkpoint (iteration {at}) is kept in {path}" if at is not None
+            else "no checkpoint had been written yet")
     return NonFiniteError(f"the {what} became non-finite at iteration {it} (loss = {loss}); "
                           f"the run stopped and {kept}")
 
@@ -332,7 +334,8 @@ def _update_multipliers(problem: Problem, state: ckpt.TrainState,
         state.opt_state = opt.init(jnp.asarray(state.theta, jnp.float64))
 
 
-def ckpt_iteration(path: pathlib.Path, h: str) -> int:
-    """The iteration a checkpoint resumes at (for messages)."""
-    with np.load(path, allow_pickle=False) as z:
-        return int(z["iteration"])
+def ckpt_iteration(path: pathlib.Path, h: str) -> int | None:
+    """The iteration a checkpoint resumes at (for messages); None if it does not read back
+    whole."""
+    z = read_npz(path, set_aside=False)
+    return None if z is None else int(z["iteration"])

@@ -24,7 +24,10 @@ from typing import Any
 
 import numpy as np
 
+from fasjax._folder import make_folder
+
 from . import baseline as dfo
+from . import checkpoint as ckpt
 from .optimize import make_optimizer, train
 from .problem import Problem, build_problem
 from .spec import Spec, spec_hash
@@ -92,8 +95,8 @@ def run_seed(spec: Spec, k: int, out: pathlib.Path, *, problem: Problem | None =
     s = seed_spec(spec, k) if k else spec
     problem = build_problem(s) if problem is None else problem
     make_optimizer(s.optimizer)
-    out.mkdir(parents=True, exist_ok=True)
-    if not (out / "checkpoint.npz").exists():
+    make_folder(out, "seed folder")
+    if not ckpt.resumable(out / "checkpoint.npz"):  # a damaged one restarts: measured again
         problem.gradient_cost = measure_gradient_cost(problem)  # type: ignore[attr-defined]
     state = train(problem, out, progress=progress, log=log)
     h = state.history

@@ -6,8 +6,9 @@ Q = q I; V^-T V^-1), mu (fractions of the largest value Condition 1 allows), eq.
 one :func:`fasjax.simulate_batch` call; 16 random starts with ``full``). The compensator is
 off in the nominal runs, so they depend on neither P nor mu and run once per gain set.
 
-Every finished run is written at once (atomically) to ``sensitivity.json``; a run killed
-at any instant resumes from it and recomputes nothing that is already there.
+Every finished run is written at once (atomically, with a checksum) to ``sensitivity.json``;
+a run killed at any instant resumes from it and recomputes nothing that is already there (a
+damaged file is set aside as ``sensitivity.bad`` and its runs computed again).
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ import jax
 import numpy as np
 
 from .._config import P_METHODS, Config
-from .._io import atomic_write_json
+from .._folder import read_json_cache, write_json_cache
 from .._simulate import simulate_batch
 from ..families import perturb_states
 from ._cases import reduction_percent
@@ -123,13 +124,11 @@ def _simulate(settings: ReproduceSettings, cfg: Config, x0s: np.ndarray) -> dict
 
 def load_cache(path: pathlib.Path, fingerprint: str) -> dict[str, Any]:
     """Finished runs of an earlier call with the same settings (empty if none or stale)."""
-    try:
-        doc = json.loads(path.read_text())
-    except (FileNotFoundError, json.JSONDecodeError):
+    doc = read_json_cache(path)  # a damaged file is set aside (*.bad) and the runs redone
+    if doc is None or doc.get("format") != CACHE_FORMAT or doc.get("fingerprint") != fingerprint:
         return {}
-    if doc.get("format") != CACHE_FORMAT or doc.get("fingerprint") != fingerprint:
-        return {}
-    return dict(doc.get("runs", {}))
+    runs = doc.get("runs", {})
+    return dict(runs) if isinstance(runs, dict) else {}
 
 
 def run_sensitivity(settings: ReproduceSettings, cache_path: str | pathlib.Path | None = None,
@@ -150,8 +149,8 @@ def run_sensitivity(settings: ReproduceSettings, cache_path: str | pathlib.Path 
             starts[run["gains"]] = start_states(settings, cfg)
         done[key] = dict(run=run, metrics=_simulate(settings, cfg, starts[run["gains"]][1]))
         if path is not None:
-            atomic_write_json(path, {"format": CACHE_FORMAT, "fingerprint": fingerprint,
-                                     "runs": done})
+            write_json_cache(path, {"format": CACHE_FORMAT, "fingerprint": fingerprint,
+                                    "runs": done})
     sets = gain_sets(settings)
     names = {g: start_states(settings, cfg)[0] for g, cfg in sets.items()}
     table = tabulate(settings, [done[_key(r)] for r in plan], names)
