@@ -6,11 +6,14 @@ matplotlib Figure; :func:`save_all` writes the PNGs.
 
 from __future__ import annotations
 
+import io
 import pathlib
 from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
+
+from fasjax._io import atomic_write_bytes
 
 
 def _plt() -> Any:
@@ -106,9 +109,9 @@ def save_all(out: pathlib.Path, history: Mapping[str, Sequence[float]],
     if curves:
         figs.append(("baseline.png", baseline_figure(curves)))
     for name, fig in figs:
-        tmp = out / f".{name}.tmp.png"
-        fig.savefig(tmp, dpi=110)
-        tmp.replace(out / name)
+        buf = io.BytesIO()
+        fig.savefig(buf, format="png", dpi=110)
         plt.close(fig)
+        atomic_write_bytes(out / name, buf.getvalue())  # a full disk: one ResultsFolderError
         names.append(name)
     return names

@@ -24,7 +24,14 @@ from typing import Any
 
 import numpy as np
 
-from .._folder import ResultsFolder, quarantine, read_npz, read_record, write_npz
+from .._folder import (
+    ResultsFolder,
+    make_folder,
+    quarantine,
+    read_npz,
+    read_record,
+    write_npz,
+)
 from .._io import atomic_write_bytes, atomic_write_json
 from .._metrics import metric_names
 from .._spec import differences
@@ -66,7 +73,7 @@ def prepare(out: str | os.PathLike, spec: SweepSpec, fresh: bool = False) -> boo
     """Create (or check, for a resume) the results folder; returns True for a resume.
     ``fresh`` discards an earlier sweep's results in ``out`` first."""
     resume = results_folder(out, spec).claim(fresh)
-    (pathlib.Path(out) / "chunks").mkdir(parents=True, exist_ok=True)
+    make_folder(pathlib.Path(out) / "chunks", "chunk folder")
     return resume
 
 

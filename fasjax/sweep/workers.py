@@ -31,7 +31,8 @@ import threading
 import time
 from typing import Any
 
-from ..errors import SpecError
+from .._folder import make_folder
+from ..errors import FasjaxError, ResultsFolderError, SpecError
 from . import store
 from .spec import SweepSpec
 
@@ -183,7 +184,7 @@ def _finished_names(out: pathlib.Path) -> set[str]:
     try:
         return {e.name for e in os.scandir(out / "chunks") if e.name.endswith(".npz")
                 and not e.name.startswith(".")}
-    except FileNotFoundError:
+    except OSError:  # no folder yet (or a file in its way: claiming the folder says so)
         return set()
 
 
@@ -192,6 +193,18 @@ def unfinished_count(out: str | os.PathLike, spec: SweepSpec) -> int:
     the worker that owns it)."""
     have = _finished_names(pathlib.Path(out))
     return sum(store.chunk_path(out, c).name not in have for c in range(spec.n_chunks))
+
+
+def _mistake(path: pathlib.Path) -> str | None:
+    """The one-line error a worker that exited with status 2 (a user's mistake: a full disk,
+    a spec refused) printed last, without its ``fasjax sweep: error:`` prefix."""
+    prefix = "fasjax sweep: error: "
+    try:
+        lines = path.read_text(encoding="utf-8", errors="replace").splitlines()
+    except OSError:
+        return None
+    found = [line[len(prefix):] for line in lines if line.startswith(prefix)]
+    return found[-1] if found else None
 
 
 class WorkerError(RuntimeError):
@@ -212,7 +225,7 @@ def run_in_workers(spec: SweepSpec, out: str | os.PathLike, n_workers: int, *,
     out = pathlib.Path(out)
     store.prepare(out, spec)
     n_workers = max(1, int(n_workers))
-    (out / "runs").mkdir(parents=True, exist_ok=True)
+    make_folder(out / "runs", "run-record folder")
     cpus = schedulable_cpus() if hasattr(os, "sched_setaffinity") else []
     n_ctrl = len(spec.controllers)
     names = {store.chunk_path(out, c).name: spec.chunk(c).count * n_ctrl
@@ -230,7 +243,11 @@ def run_in_workers(spec: SweepSpec, out: str | os.PathLike, n_workers: int, *,
     try:
         for i in range(n_workers):
             cpu = cpus[i % len(cpus)] if cpus else -1
-            log = open(log_path(out, i), "w", encoding="utf-8")  # noqa: SIM115
+            try:
+                log = open(log_path(out, i), "w", encoding="utf-8")  # noqa: SIM115
+            except OSError as exc:
+                raise ResultsFolderError(f"cannot write {str(log_path(out, i))!r}: "
+                                         f"{exc.strerror or exc}") from None
             logs.append(log)
             procs.append(subprocess.Popen(_worker_command(out, x64), env=_worker_env(
                 i, n_workers, cpu), stdin=subprocess.DEVNULL, stdout=log,
@@ -245,6 +262,9 @@ def run_in_workers(spec: SweepSpec, out: str | os.PathLike, n_workers: int, *,
             failed = [i for i, c in enumerate(codes) if c not in (None, 0)]
             if failed:
                 i = failed[0]
+                mistake = _mistake(log_path(out, i)) if codes[i] == 2 else None
+                if mistake is not None:  # the worker's one-line refusal is the sweep's
+                    raise FasjaxError(mistake)
                 raise WorkerError(f"sweep worker {i} of {n_workers} failed with exit status "
                                   f"{codes[i]}; the end of {log_path(out, i)}:\n"
                                   f"{_tail(log_path(out, i))}")
