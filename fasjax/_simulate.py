@@ -130,7 +130,10 @@ def make_shared(cfg: Config, dt: Any, *, gains: FASGains | None = None,
                     u_max=leaf(cfg.u_max), cert=cert, K_x=gains.x.K, dt=leaf(dt),
                     theta_limit=leaf(cfg.theta_limit),
                     divergence_limit=leaf(cfg.divergence_limit))
-    return cast_tree(shared, dtype)
+    shared = cast_tree(shared, dtype)
+    if cfg.disturbance is not None:
+        _check_disturbance_shape(shared.disturbance, None, np.dtype(dtype))
+    return shared
 
 
 def _batch_size_of(tree: Any, name: str, batch: int) -> None:
@@ -188,24 +191,32 @@ def make_scenarios(cfg: Config, x0s: Any, disturbances: Any = None, *, plants: A
     return scen
 
 
-def _check_disturbance_shape(dist: Any, batch: int, dtype: Any) -> None:
-    """``d(t)`` of every trajectory must be the 3 values (d1, d2, d3): traced once (no
-    computation), so that a mis-shaped leaf is named here rather than deep in the rollout."""
-    def per_trajectory(d: Any) -> Array:
+def _check_disturbance_shape(dist: Any, batch: int | None, dtype: Any) -> None:
+    """``d(t)`` of every trajectory (a batch of ``batch``; None: ``cfg.disturbance``, one
+    for all) must be the 3 values (d1, d2, d3): traced once (no computation), so that a
+    mis-shaped leaf is named here rather than deep in the rollout."""
+    name = "cfg.disturbance" if batch is None else "disturbances"
+
+    def one(d: Any) -> Array:
         return jnp.asarray(d(jnp.zeros((), dtype)))
 
     try:
-        out = jax.eval_shape(jax.vmap(per_trajectory), dist)
+        if batch is None:  # any callable (a plain function too), its arrays as constants
+            out = jax.eval_shape(lambda: one(dist))
+        else:
+            out = jax.eval_shape(jax.vmap(one), dist)
     except (TypeError, ValueError, IndexError) as exc:
         reason = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         shapes = [np.shape(a) for a in jax.tree_util.tree_leaves(dist)]
-        raise ConfigError(f"disturbances: d(t) of one trajectory cannot be evaluated with "
-                          f"leaves of shapes {shapes} ({reason}); each leaf needs the batch "
-                          f"axis {batch} first, then the shape the disturbance's fields "
-                          "document (e.g. (B, 3))") from None
-    if getattr(out, "shape", None) != (batch, 3):
-        raise ConfigError(f"disturbances: d(t) of one trajectory must be the 3 values (d1, d2, "
-                          f"d3), got shape {tuple(getattr(out, 'shape', ()))[1:]}")
+        axis = "" if batch is None else f"the batch axis {batch} first, then "
+        raise ConfigError(f"{name}: d(t) of one trajectory cannot be evaluated with leaves of "
+                          f"shapes {shapes} ({reason}); each leaf needs {axis}the shape the "
+                          "disturbance's fields document") from None
+    expected = (3,) if batch is None else (batch, 3)
+    if getattr(out, "shape", None) != expected:
+        got = tuple(getattr(out, "shape", ()))[0 if batch is None else 1:]
+        raise ConfigError(f"{name}: d(t) of one trajectory must be the 3 values (d1, d2, d3), "
+                          f"got shape {got}")
 
 
 def pad_batch(scen: Scenario, multiple: int) -> tuple[Scenario, int]:

@@ -118,7 +118,7 @@ def _properties(raw: Any, horizon: float, dt: float) -> list[dict[str, Any]]:
         if p["assumption2"] and name not in ASSUMPTION2_CHANNEL:
             raise SpecError(f"{where}.assumption2 applies to the Theorem 1 properties "
                             f"({', '.join(ASSUMPTION2_CHANNEL)}), not to {name!r}")
-        if p["t_start"] > 0:
+        if p["t_start"] > 0 and not _budget.too_many_steps(p["t_start"], dt):
             try:
                 steps_for(p["t_start"], dt, name=f"{where}.t_start")
             except FasjaxError as exc:

@@ -180,6 +180,9 @@ def run_sweep(spec: SweepSpec, out: str | pathlib.Path, *, devices: Any = None,
     if not 0 <= pid < n_proc:
         raise ConfigError(f"process_index must lie in 0..{n_proc - 1}, got {pid}")
     devices = tuple(jax.local_devices() if devices is None else devices)
+    if not devices:
+        raise ConfigError("devices must name at least one device (None: all local devices), "
+                          "got none")
     own = [c for c in range(spec.n_chunks) if c % n_proc == pid]
     store.clean_temporaries(out, own)
     done = store.finished_chunks(out, spec, own)
