@@ -37,6 +37,16 @@ def _components(data: Mapping[str, Any]) -> int:
     return k
 
 
+def worker_bytes(data: Mapping[str, Any]) -> float:
+    """The peak memory of one sweep process while it computes chunks, bytes: its runtime,
+    the draws of the chunks in flight, a block of trajectories."""
+    k = _components(data)
+    floats = 6 + sum(DRAW_FLOATS[f] for f in data["families"]) + \
+        BAND_LIMITED_FLOATS_PER_COMPONENT * k
+    return (_budget.RUNTIME_BYTES + CHUNKS_IN_FLIGHT * DRAW_COPIES * data["chunk_size"] * 8.0
+            * floats + data["block"] * _budget.TRAJECTORY_BYTES)
+
+
 def estimate(data: Mapping[str, Any]) -> _budget.Estimate:
     """The estimate of a normalised sweep spec: every cell's samples for every controller,
     the draws of the chunks in flight and the summary's per-trajectory metrics in memory,
@@ -44,16 +54,13 @@ def estimate(data: Mapping[str, Any]) -> _budget.Estimate:
     from .statistics import SUMMARY_METRICS
 
     n_cells = math.prod(len(a["values"]) for a in data["grid"])
-    samples, chunk, block = data["samples"], data["chunk_size"], data["block"]
+    samples, chunk = data["samples"], data["chunk_size"]
     n_ctrl = len(data["controllers"])
     n_steps = _budget.steps(data["horizon"], data["dt"])
     n_chunks = n_cells * -(-samples // chunk)
     n_traj = n_cells * samples
     k = _components(data)
-    floats = 6 + sum(DRAW_FLOATS[f] for f in data["families"]) + \
-        BAND_LIMITED_FLOATS_PER_COMPONENT * k
-    worker = (_budget.RUNTIME_BYTES + CHUNKS_IN_FLIGHT * DRAW_COPIES * chunk * 8.0 * floats
-              + block * _budget.TRAJECTORY_BYTES)
+    worker = worker_bytes(data)
     summary = 2 * 8.0 * _budget.as_float(n_traj) * n_ctrl * len(SUMMARY_METRICS)
     cells = _budget.as_float(n_cells) * (240 + 80 * len(data["grid"]))  # the cells' list
     cost = 1.0 + 3.0 * k / SINUSOIDS_PER_STEP

@@ -13,6 +13,7 @@ import sys
 from .._spec import enable_precision
 from ..errors import SpecError
 from . import store, workers
+from .budget import worker_bytes
 from .spec import SweepSpec
 
 
@@ -121,7 +122,7 @@ def worker_count(how: Launch, spec: SweepSpec, out: str) -> int:
     if how.workers is None:
         if how.devices is not None:
             return 1
-        n = workers.automatic_workers()
+        n = workers.automatic_workers(worker_bytes(spec.data))
     else:
         if how.workers > 1 and how.devices is not None:
             raise SpecError("--devices applies to a sweep in this process: use it with "

@@ -173,6 +173,9 @@ def run_sweep(spec: SweepSpec, out: str | pathlib.Path, *, devices: Any = None,
             figures.
     """
     check_precision_enabled(spec.precision)
+    if devices is not None and not tuple(devices):
+        raise ConfigError("devices must name at least one device (None: all local devices), "
+                          "got none")
     out = pathlib.Path(out)
     store.prepare(out, spec)
     n_proc = jax.process_count() if process_count is None else int(process_count)
@@ -180,9 +183,6 @@ def run_sweep(spec: SweepSpec, out: str | pathlib.Path, *, devices: Any = None,
     if not 0 <= pid < n_proc:
         raise ConfigError(f"process_index must lie in 0..{n_proc - 1}, got {pid}")
     devices = tuple(jax.local_devices() if devices is None else devices)
-    if not devices:
-        raise ConfigError("devices must name at least one device (None: all local devices), "
-                          "got none")
     own = [c for c in range(spec.n_chunks) if c % n_proc == pid]
     store.clean_temporaries(out, own)
     done = store.finished_chunks(out, spec, own)

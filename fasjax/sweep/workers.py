@@ -69,10 +69,11 @@ def _available_memory() -> int | None:
     return None
 
 
-def automatic_workers() -> int:
+def automatic_workers(worker_bytes: float = 0.0) -> int:
     """Workers for ``--workers auto``: one per schedulable core when JAX's default backend
-    is the CPU (capped by the available memory, ``WORKER_MEMORY_BYTES`` each), else 1 (an
-    accelerator runs the sweep in this process)."""
+    is the CPU (capped by the available memory, ``WORKER_MEMORY_BYTES`` or the estimated
+    peak of one worker, ``worker_bytes``, whichever is larger, each), else 1 (an accelerator
+    runs the sweep in this process)."""
     import jax
 
     if jax.default_backend() != "cpu":
@@ -80,7 +81,7 @@ def automatic_workers() -> int:
     n = len(schedulable_cpus())
     memory = _available_memory()
     if memory is not None:
-        n = min(n, max(1, memory // WORKER_MEMORY_BYTES))
+        n = min(n, max(1, int(memory // max(WORKER_MEMORY_BYTES, worker_bytes))))
     return max(1, n)
 
 
