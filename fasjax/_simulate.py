@@ -10,6 +10,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax import Array
 
+from ._budget import MAX_STEPS
 from ._config import Config
 from ._controller import controller_from_gains
 from ._gains import FASGains, design
@@ -61,7 +62,12 @@ def steps_for(t_final: Any, dt: Any, *, name: str = "t_final") -> int:
     integer multiple."""
     dt = _finite_positive("dt", dt)
     t_final = _finite_positive(name, t_final)
-    n = round(t_final / dt)
+    ratio = t_final / dt
+    if not ratio <= MAX_STEPS:  # also an overflow to inf
+        raise ConfigError(f"{name} = {t_final:g} s is {ratio:.3g} steps of dt = {dt:g} s; a "
+                          f"trajectory takes at most {MAX_STEPS} steps (the rollout counts "
+                          "them in 32-bit integers)")
+    n = round(ratio)
     if n < 1 or abs(n * dt - t_final) > 1e-9 * max(1.0, t_final):
         raise ConfigError(f"{name} = {t_final} must be a positive integer multiple of dt = {dt} "
                           f"(nearest: {max(n, 1) * dt:g})")
@@ -126,7 +132,10 @@ def make_shared(cfg: Config, dt: Any, *, gains: FASGains | None = None,
                     u_max=leaf(cfg.u_max), cert=cert, K_x=gains.x.K, dt=leaf(dt),
                     theta_limit=leaf(cfg.theta_limit),
                     divergence_limit=leaf(cfg.divergence_limit))
-    return cast_tree(shared, dtype)
+    shared = cast_tree(shared, dtype)
+    if cfg.disturbance is not None:
+        _check_disturbance_shape(shared.disturbance, None, np.dtype(dtype))
+    return shared
 
 
 def _batch_size_of(tree: Any, name: str, batch: int) -> None:
@@ -178,8 +187,38 @@ def make_scenarios(cfg: Config, x0s: Any, disturbances: Any = None, *, plants: A
                 raise ConfigError(f"plants.{name} must be > 0 everywhere")
     if sensors is not None:
         _batch_size_of(sensors, "sensors", batch)
-    scen = Scenario(x0=x0s, disturbance=dist, plant=plant, sensor=sensors)
-    return cast_tree(scen, dtype)
+    scen = cast_tree(Scenario(x0=x0s, disturbance=dist, plant=plant, sensor=sensors), dtype)
+    if scen.disturbance is not None:
+        _check_disturbance_shape(scen.disturbance, batch, np.dtype(dtype))
+    return scen
+
+
+def _check_disturbance_shape(dist: Any, batch: int | None, dtype: Any) -> None:
+    """``d(t)`` of every trajectory (a batch of ``batch``; None: ``cfg.disturbance``, one
+    for all) must be the 3 values (d1, d2, d3): traced once (no computation), so that a
+    mis-shaped leaf is named here rather than deep in the rollout."""
+    name = "cfg.disturbance" if batch is None else "disturbances"
+
+    def one(d: Any) -> Array:
+        return jnp.asarray(d(jnp.zeros((), dtype)))
+
+    try:
+        if batch is None:  # any callable (a plain function too), its arrays as constants
+            out = jax.eval_shape(lambda: one(dist))
+        else:
+            out = jax.eval_shape(jax.vmap(one), dist)
+    except (TypeError, ValueError, IndexError) as exc:
+        reason = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        shapes = [np.shape(a) for a in jax.tree_util.tree_leaves(dist)]
+        axis = "" if batch is None else f"the batch axis {batch} first, then "
+        raise ConfigError(f"{name}: d(t) of one trajectory cannot be evaluated with leaves of "
+                          f"shapes {shapes} ({reason}); each leaf needs {axis}the shape the "
+                          "disturbance's fields document") from None
+    expected = (3,) if batch is None else (batch, 3)
+    if getattr(out, "shape", None) != expected:
+        got = tuple(getattr(out, "shape", ()))[0 if batch is None else 1:]
+        raise ConfigError(f"{name}: d(t) of one trajectory must be the 3 values (d1, d2, d3), "
+                          f"got shape {got}")
 
 
 def pad_batch(scen: Scenario, multiple: int) -> tuple[Scenario, int]:
@@ -212,6 +251,9 @@ def rollout(shared: Shared, scen: Scenario, options: Options,
     """Batched rollout (differentiable): ``(metrics, trajectories)`` as JAX arrays, each
     with the batch of ``scen`` as leading axis. Pads to whole blocks on every device."""
     devices = tuple(jax.local_devices()) if devices is None else tuple(devices)
+    if not devices:
+        raise ConfigError("devices must name at least one device (None: all local devices), "
+                          "got none")
     batch = scen.x0.shape[0]
     block = block_size(-(-batch // len(devices)), options.block)
     opts = options._replace(block=block)

@@ -173,6 +173,9 @@ def run_sweep(spec: SweepSpec, out: str | pathlib.Path, *, devices: Any = None,
             figures.
     """
     check_precision_enabled(spec.precision)
+    if devices is not None and not tuple(devices):
+        raise ConfigError("devices must name at least one device (None: all local devices), "
+                          "got none")
     out = pathlib.Path(out)
     store.prepare(out, spec)
     n_proc = jax.process_count() if process_count is None else int(process_count)
