@@ -37,6 +37,16 @@ def new_figure(rows: int = 1, cols: int = 1, *, figsize: tuple[float, float],
     return fig, axes
 
 
+_LINESTYLES = ("-", "--", "-.", ":")
+
+
+def line_style(index: int) -> dict[str, Any]:
+    """The style of the ``index``-th of several compared curves: colour and dash pattern both
+    vary, so that curves lying on top of each other stay visible."""
+    return {"color": f"C{index % 10}", "ls": _LINESTYLES[index % len(_LINESTYLES)],
+            "lw": 1.3}
+
+
 def short_label(label: str) -> str:
     """A legend label: a long one loses its trailing " (description)"."""
     return label.split(" (")[0] if len(label) > LEGEND_LABEL_MAX else label
@@ -102,7 +112,14 @@ def clip_spikes(ax: Any, x: np.ndarray, ys: Sequence[np.ndarray], *, unit: str,
     if hi - lo <= ratio * span:
         return None
     pad = 0.15 * span
-    bottom, top = float(qlo) - pad, float(qhi) + pad
+    return clip_to(ax, x, ys, float(qlo) - pad, float(qhi) + pad, unit=unit)
+
+
+def clip_to(ax: Any, x: np.ndarray, ys: Sequence[np.ndarray], bottom: float, top: float, *,
+            unit: str) -> str | None:
+    """Limit a panel to [``bottom``, ``top``]; if any sample of the curves ``ys`` lies
+    beyond, mark each by a triangle on the panel's edge and state the range and the largest
+    value left out in a note above the panel (returned; None when nothing lies beyond)."""
     ax.set_ylim(bottom, top)
     worst_x, worst_y = None, 0.0
     for y in ys:
@@ -117,6 +134,8 @@ def clip_spikes(ax: Any, x: np.ndarray, ys: Sequence[np.ndarray], *, unit: str,
             i = int(np.argmax(np.where(out, np.abs(y), -np.inf)))
             if abs(y[i]) > abs(worst_y):
                 worst_x, worst_y = float(np.asarray(x)[i]), float(y[i])
+    if worst_x is None:
+        return None
     note = (f"range clipped to [{bottom:.3g}, {top:.3g}] {unit} (▲▼: beyond it; peak "
             f"{worst_y:.3g} {unit} at {worst_x:.3g} s)")
     ax.set_title(note, fontsize="x-small", loc="right", color="0.25")

@@ -7,7 +7,6 @@ and left out of every error statistic (never a silent NaN in an average).
 
 from __future__ import annotations
 
-import io
 import math
 import os
 from collections.abc import Mapping, Sequence
@@ -15,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from .._io import atomic_write_bytes
+from .._plotting import clip_spikes, figure_legend, line_style, new_figure, save_png
 
 #: metrics reported per controller (name, label, unit)
 REPORTED: tuple[tuple[str, str, str], ...] = (
@@ -72,89 +71,128 @@ def _fmt(v: Any) -> str:
     return f"{v:.3g}" if abs(v) >= 1e-3 or v == 0 else f"{v:.2e}"
 
 
-def _save_png(fig: Any, path: str | os.PathLike) -> None:
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110, bbox_inches="tight")
-    atomic_write_bytes(path, buf.getvalue())
+#: resolution of the comparison's PNGs (dots per inch)
+DPI = 110
 
 
-def plot_paper(paper: Mapping[str, Mapping[str, np.ndarray]], u_max: Sequence[float],
-               out_dir: str | os.PathLike) -> list[str]:
-    """Tracking errors and inputs against time, one line per controller (two PNGs)."""
-    from matplotlib.figure import Figure
+def _bounds(ax: Any, bound: float, unit: str) -> None:
+    """The input bounds ±``bound`` as dotted lines where they lie within the panel's range,
+    else a note that they are off the scale."""
+    lo, hi = ax.get_ylim()
+    inside = [b for b in (bound, -bound) if lo <= b <= hi]
+    for k, b in enumerate(inside):
+        ax.axhline(b, color="k", ls=":", lw=0.8,
+                   label="input bound (Assumption 2)" if k == 0 else None)
+    ax.set_ylim(lo, hi)
+    if not inside:
+        extra = ax.get_title(loc="right")
+        ax.set_title((extra + "; " if extra else "") + f"bounds ±{bound:g} {unit} off the "
+                     "scale", loc="right", fontsize="x-small", color="0.25")
 
-    names = []
-    fig = Figure(figsize=(9, 6))
-    axes = fig.subplots(2, 1, sharex=True)
-    for ctrl, tr in paper.items():
-        for ax, k in zip(axes, range(2), strict=True):
-            ax.plot(tr["time"], np.abs(tr["errors"][:, k]) + 1e-12, label=ctrl, lw=1)
-    for ax, lab in zip(axes, ("|x - x*| (m)", "|z - z*| (m)"), strict=True):
+
+def paper_figures(paper: Mapping[str, Mapping[str, np.ndarray]],
+                  u_max: Sequence[float]) -> dict[str, Any]:
+    """The paper scenario: tracking errors and commanded inputs against time, one line per
+    controller; file name -> Figure."""
+    fig, axes = new_figure(2, 1, figsize=(9, 6.6), sharex=True)
+    for i, (ctrl, tr) in enumerate(paper.items()):
+        for ax, k in zip(axes[:, 0], range(2), strict=True):
+            ax.plot(tr["time"], np.abs(tr["errors"][:, k]) + 1e-12, label=ctrl,
+                    **line_style(i))
+    for ax, lab, k in zip(axes[:, 0], ("|x - x*| (m)", "|z - z*| (m)"), range(2), strict=True):
         ax.set_yscale("log")
         ax.set_ylabel(lab)
         ax.grid(True, which="both", alpha=0.3)
-    axes[0].legend(fontsize=8)
-    axes[1].set_xlabel("time (s)")
-    fig.suptitle("Paper scenario: tracking errors")
-    _save_png(fig, os.path.join(out_dir, "paper_errors.png"))
-    names.append("paper_errors.png")
+        peak = max((float(np.nanmax(np.abs(tr["errors"][:, k]))) for tr in paper.values()),
+                   default=1.0)
+        if np.isfinite(peak) and peak > 0:
+            ax.set_ylim(bottom=1e-4 * peak)
+    axes[1, 0].set_xlabel("time (s)")
+    fig.suptitle("Paper scenario: tracking errors (log scale)")
+    figure_legend(fig, [axes[0, 0]])
+    errors = fig
 
-    fig = Figure(figsize=(9, 6))
-    axes = fig.subplots(2, 1, sharex=True)
-    for ctrl, tr in paper.items():
-        for ax, k in zip(axes, range(2), strict=True):
-            ax.plot(tr["time"], tr["inputs"][:, k], label=ctrl, lw=1)
-    for ax, lab, bound in zip(axes, ("u1 (m/s²)", "u2 (rad/s²)"), u_max, strict=True):
-        ax.axhline(bound, color="k", ls=":", lw=0.8)
-        ax.axhline(-bound, color="k", ls=":", lw=0.8)
+    fig, axes = new_figure(2, 1, figsize=(9, 6.6), sharex=True)
+    for i, (ctrl, tr) in enumerate(paper.items()):
+        for ax, k in zip(axes[:, 0], range(2), strict=True):
+            ax.plot(tr["time"], tr["inputs"][:, k], label=ctrl, **line_style(i))
+    time = next(iter(paper.values()))["time"] if paper else np.zeros(1)
+    for ax, lab, unit, bound, k in zip(axes[:, 0], ("u1 (m/s²)", "u2 (rad/s²)"),
+                                       ("m/s²", "rad/s²"), u_max, range(2), strict=True):
+        clip_spikes(ax, time, [tr["inputs"][:, k] for tr in paper.values()], unit=unit)
+        _bounds(ax, float(bound), unit)
         ax.set_ylabel(lab)
         ax.grid(True, alpha=0.3)
-    axes[0].legend(fontsize=8)
-    axes[1].set_xlabel("time (s)")
-    fig.suptitle("Paper scenario: commanded inputs (dotted: bounds of Assumption 2)")
-    _save_png(fig, os.path.join(out_dir, "paper_inputs.png"))
-    names.append("paper_inputs.png")
-    return names
+    axes[1, 0].set_xlabel("time (s)")
+    fig.suptitle("Paper scenario: commanded inputs")
+    figure_legend(fig, [axes[0, 0], axes[1, 0]])
+    return {"paper_errors.png": errors, "paper_inputs.png": fig}
 
 
-def plot_batch(batch: Mapping[str, Mapping[str, np.ndarray]], u_max: Sequence[float],
-               out_dir: str | os.PathLike) -> list[str]:
-    """Box plots of the Monte-Carlo metrics (non-failed trajectories) and failure counts."""
-    from matplotlib.figure import Figure
-
+def batch_figure(batch: Mapping[str, Mapping[str, np.ndarray]], u_max: Sequence[float]) -> Any:
+    """Box plots of the Monte-Carlo metrics (trajectories that did not fail) and the failure
+    and bound-violation counts, one column per controller on a shared axis."""
     ctrls = list(batch)
     panels = (("max_abs_ex", "max |e_x| (m)", True), ("max_abs_ez", "max |e_z| (m)", True),
-              ("failures", None, False), ("max_abs_ex_tail", "max |e_x|, 2nd half (m)", True),
+              ("failures", "trajectories (count)", False),
+              ("max_abs_ex_tail", "max |e_x|, 2nd half (m)", True),
               ("peak_u1", "peak |u1| (m/s²)", False), ("peak_u2", "peak |u2| (rad/s²)", True))
-    fig = Figure(figsize=(11, 7))
-    axes = fig.subplots(2, 3).ravel()
+    fig, axes2 = new_figure(2, 3, figsize=(13, 7.8), sharex=True)
+    axes = axes2.ravel()
+    x = np.arange(1, len(ctrls) + 1)
+    n = max((int(np.asarray(batch[c]["failed"]).size) for c in ctrls), default=0)
     for ax, (name, label, log) in zip(axes, panels, strict=True):
+        ax.set_ylabel(label)
+        ax.grid(True, alpha=0.3)
         if name == "failures":
             fails = [int(np.sum(batch[c]["failed"])) for c in ctrls]
             viol = [int(np.sum(np.asarray(batch[c]["bound_violation"], bool)
                                & ~np.asarray(batch[c]["failed"], bool))) for c in ctrls]
-            x = np.arange(len(ctrls))
-            ax.bar(x - 0.2, fails, 0.4, label="failed")
-            ax.bar(x + 0.2, viol, 0.4, label="input bound exceeded")
-            ax.set_xticks(x, ctrls, rotation=30, fontsize=8)
-            ax.set_ylabel("trajectories")
-            ax.legend(fontsize=8)
+            ax.bar(x - 0.2, fails, 0.4, label="failed", color="tab:red")
+            ax.bar(x + 0.2, viol, 0.4, label="input bound exceeded (did not fail)",
+                   color="tab:orange")
+            ax.set_ylim(0, max(1, n))
+            ax.set_title(f"failures and bound violations (of {n})", fontsize="medium")
             continue
         data = [np.asarray(batch[c][name], float)[~np.asarray(batch[c]["failed"], bool)]
                 for c in ctrls]
         data = [d if d.size else np.array([np.nan]) for d in data]
-        ax.boxplot(data, tick_labels=ctrls, showfliers=True)
-        ax.tick_params(axis="x", labelrotation=30, labelsize=8)
+        ax.boxplot(data, positions=x, widths=0.6, showfliers=True)
         if log:
             ax.set_yscale("log")
-        if name == "peak_u1":
-            ax.axhline(u_max[0], color="k", ls=":", lw=0.8)
-        if name == "peak_u2":
-            ax.axhline(u_max[1], color="k", ls=":", lw=0.8)
-        ax.set_ylabel(label)
-        ax.grid(True, alpha=0.3)
-    fig.suptitle("Monte-Carlo batch (failed trajectories left out of the boxes)")
-    _save_png(fig, os.path.join(out_dir, "batch_metrics.png"))
+        for metric, bound in (("peak_u1", u_max[0]), ("peak_u2", u_max[1])):
+            if name == metric:
+                ax.axhline(bound, color="k", ls=":", lw=0.8,
+                           label="input bound (Assumption 2)")
+    for ax in axes2[-1]:
+        ax.set_xticks(x, ctrls, rotation=30, ha="right", fontsize=8)
+        ax.set_xlabel("controller (name)")
+    fig.suptitle("Monte-Carlo batch: distributions over the trajectories (failed ones left "
+                 "out of the boxes)")
+    figure_legend(fig)
+    return fig
+
+
+def make_figures(paper: Mapping[str, Mapping[str, np.ndarray]],
+                 batch: Mapping[str, Mapping[str, np.ndarray]],
+                 u_max: Sequence[float]) -> dict[str, Any]:
+    """Every figure of the comparison, file name -> Figure."""
+    return {**paper_figures(paper, u_max), "batch_metrics.png": batch_figure(batch, u_max)}
+
+
+def plot_paper(paper: Mapping[str, Mapping[str, np.ndarray]], u_max: Sequence[float],
+               out_dir: str | os.PathLike) -> list[str]:
+    """Write the paper scenario's two figures (PNG) into ``out_dir``; returns the names."""
+    figs = paper_figures(paper, u_max)
+    for name, fig in figs.items():
+        save_png(fig, os.path.join(out_dir, name), DPI)
+    return list(figs)
+
+
+def plot_batch(batch: Mapping[str, Mapping[str, np.ndarray]], u_max: Sequence[float],
+               out_dir: str | os.PathLike) -> list[str]:
+    """Write the Monte-Carlo batch's figure (PNG) into ``out_dir``; returns its name."""
+    save_png(batch_figure(batch, u_max), os.path.join(out_dir, "batch_metrics.png"), DPI)
     return ["batch_metrics.png"]
 
 

@@ -5,7 +5,6 @@ inputs and disturbance against the reference)."""
 
 from __future__ import annotations
 
-import io
 import math
 import pathlib
 from collections.abc import Mapping, Sequence
@@ -14,6 +13,7 @@ from typing import Any
 import numpy as np
 
 from .._io import atomic_write_bytes, atomic_write_json, atomic_write_text
+from .._plotting import clip_to, new_figure, png_bytes
 from ._properties import PROPERTIES
 from ._result import FalsifyResult, MethodRun
 
@@ -170,37 +170,39 @@ def write_report(out: pathlib.Path, result: FalsifyResult, figures: Sequence[str
     atomic_write_text(out / "report.md", "\n".join(lines))
 
 
-def _save(fig: Any, path: pathlib.Path) -> None:
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=130, bbox_inches="tight")
-    atomic_write_bytes(path, buf.getvalue())
+#: resolution of the falsification's PNGs (dots per inch)
+DPI = 130
 
 
-def write_figures(folder: pathlib.Path, result: FalsifyResult) -> list[str]:
+def make_figures(result: FalsifyResult) -> dict[str, Any]:
     """Per (controller, property): the best objective against rollouts and seconds per
-    method, and the worst trajectory. Returns the file names."""
-    names = []
+    method, and the worst trajectory; file name -> Figure."""
+    figs = {}
     for prop_doc in result.worst["properties"]:
         label = prop_doc["metric"] + ("_assumption2" if prop_doc["assumption2"] else "")
         for ctrl, case in prop_doc["cases"].items():
             runs = result.runs[(ctrl, label)]
-            name = f"search_{ctrl}_{label}.png"
-            _save(search_figure(runs, f"{ctrl}: {prop_doc['description']}"), folder / name)
-            names.append(name)
+            figs[f"search_{ctrl}_{label}.png"] = search_figure(
+                runs, f"{ctrl}: {prop_doc['description']}")
             if case.get("objective_f64") is not None:
-                name = f"worst_{ctrl}_{label}.png"
-                _save(worst_figure(result.spec, case, prop_doc), folder / name)
-                names.append(name)
+                figs[f"worst_{ctrl}_{label}.png"] = worst_figure(result.spec, case, prop_doc)
+    return figs
+
+
+def write_figures(folder: pathlib.Path, result: FalsifyResult) -> list[str]:
+    """Write every figure of :func:`make_figures` into ``folder``; returns the file names."""
+    names = []
+    for name, fig in make_figures(result).items():
+        atomic_write_bytes(folder / name, png_bytes(fig, DPI))
+        names.append(name)
     return names
 
 
 def search_figure(runs: Sequence[MethodRun], title: str) -> Any:
     """Best objective found so far against rollouts (left) and wall time (right), one line
     per search (the median over seeds thick)."""
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=(11, 4.2), layout="constrained")
-    axes = fig.subplots(1, 2, sharey=True)
+    fig, axes2 = new_figure(1, 2, figsize=(11, 4.2), sharey=True)
+    axes = axes2[0]
     for method, style in METHOD_STYLE.items():
         mine = [r for r in runs if r.method == method]
         for k, r in enumerate(mine):
@@ -216,7 +218,7 @@ def search_figure(runs: Sequence[MethodRun], title: str) -> Any:
         ax.set_xlabel(xl)
         ax.grid(True, which="both", alpha=0.3)
         ax.axhline(1.0, color="k", ls=":", lw=0.9)
-    axes[0].set_ylabel("best objective found (value / threshold)")
+    axes[0].set_ylabel("best objective found (value / threshold, 1)")
     handles, labels = axes[0].get_legend_handles_labels()
     fig.legend(handles, labels, loc="outside lower center", ncol=4, fontsize=9)
     fig.suptitle(f"{title}: best objective so far (dotted: threshold; thin: other seeds)",
@@ -254,12 +256,10 @@ def worst_figure(spec: Mapping[str, Any], case: Mapping[str, Any],
                  prop_doc: Mapping[str, Any]) -> Any:
     """The worst trajectory: tracking errors, commanded inputs against their bounds and the
     disturbance, against time; the property's window shaded."""
-    from matplotlib.figure import Figure
-
     res = worst_trajectory(spec, case)
     t = res.time
-    fig = Figure(figsize=(10, 8), layout="constrained")
-    axes = fig.subplots(3, 1, sharex=True)
+    fig, axes2 = new_figure(3, 1, figsize=(10, 8), sharex=True)
+    axes = axes2[:, 0]
     e = res.states[:, :2] - res.reference
     for k, (lab, color) in enumerate((("x - x*", "tab:blue"), ("z - z*", "tab:red"))):
         axes[0].plot(t, e[:, k], color=color, lw=1.1, label=lab)
@@ -271,13 +271,13 @@ def worst_figure(spec: Mapping[str, Any], case: Mapping[str, Any],
     for s in (1.0, -1.0):
         axes[1].axhline(s, color="k", ls=":", lw=0.9)
     lim = max(1.2, float(np.percentile(np.abs(u / np.asarray(u_max)), 99.5)) * 1.1)
-    axes[1].set_ylim(-lim, lim)
-    axes[1].set_ylabel("input / bound (1)")
+    clip_to(axes[1], t, [u[:, 0] / u_max[0], u[:, 1] / u_max[1]], -lim, lim, unit="of the bound")
+    axes[1].set_ylabel("input / its bound (1)")
     dist = _disturbance_samples(case, t)
     for k, (lab, color) in enumerate((("d1 (m/s²)", "tab:blue"), ("d2 (m/s²)", "tab:red"),
                                       ("d3 (rad/s²)", "tab:olive"))):
         axes[2].plot(t, dist[:, k], color=color, lw=1.0, label=lab)
-    axes[2].set_ylabel("disturbance")
+    axes[2].set_ylabel("disturbance (m/s², d3: rad/s²)")
     axes[2].set_xlabel("time (s)")
     if prop_doc["metric"] in ("max_abs_ex", "max_abs_ez", "rms_ex", "rms_ez"):
         axes[0].axvspan(prop_doc["t_start"], t[-1], color="0.9", zorder=0,

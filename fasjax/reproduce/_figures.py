@@ -17,6 +17,7 @@ from .._metrics import theorem1_envelope
 from .._plotting import figure_legend, legend_beside, new_figure, short_label
 from .._reference import reference_derivatives
 from ._cases import Case
+from ._claims import delta_f_settles, delta_f_windows
 from ._settings import PAPER_REDUCTIONS
 
 FIGURES: tuple[str, ...] = ("fig2_states", "fig3_errors", "fig4_trajectory", "fig5_thrusts",
@@ -221,14 +222,6 @@ def fig4_trajectory(cases: Sequence[Case]) -> Any:
     return fig
 
 
-def delta_f_tail(case: Case) -> float:
-    """max |f1 - f2| (N) over the second half of the run: how far the thrust difference is
-    from zero once the start is over."""
-    r = case.result
-    tail = r.time >= 0.5 * float(r.time[-1])
-    return float(np.max(np.abs(r["f1"][tail] - r["f2"][tail])))
-
-
 def fig5_thrusts(cases: Sequence[Case]) -> Any:
     """Paper Fig. 5: rotor thrusts f1, f2 (on one scale: they differ by milli-newtons) and
     their difference Δf = f1 − f2 in mN, the informative part, with its size over the
@@ -249,13 +242,14 @@ def fig5_thrusts(cases: Sequence[Case]) -> Any:
                       "(their difference Δf below)", fontsize="small")
     t_end = float(cases[0].result.time[-1])
     robust = next((c for c in cases if c.name == "robust"), cases[0])
-    tail = delta_f_tail(robust)
+    first, tail = delta_f_windows(robust)
     axes[2].axvspan(0.5 * t_end, t_end, color="0.92", zorder=0,
                     label=f"second half: |Δf| ≤ {1e3 * tail:.3g} mN with the compensator")
     axes[2].axhline(0.0, color="k", lw=0.6)
-    axes[2].set_title("paper: Δf “quickly stabilizes to zero”; measured: "
-                      f"|Δf| reaches {1e3 * tail:.3g} mN in the second half "
-                      f"({'holds' if tail <= DELTA_F_SETTLED_N else 'does not hold'})",
+    axes[2].set_title("paper: Δf “quickly stabilizes to zero”; measured with the compensator: "
+                      f"max |Δf| {1e3 * first:.3g} mN over the first quarter, "
+                      f"{1e3 * tail:.3g} mN over the second half "
+                      f"({'holds' if delta_f_settles(robust) else 'does not hold'})",
                       fontsize="small")
     axes[2].yaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{1e3 * v:g}"))
     for ax, lab in zip(axes, ("f1 (N)", "f2 (N)", "Δf = f1 − f2 (mN)"), strict=True):
@@ -265,11 +259,6 @@ def fig5_thrusts(cases: Sequence[Case]) -> Any:
     figure_legend(fig, [axes[2]], ncol=2)
     fig.suptitle("Rotor thrusts and their difference (paper Fig. 5)")
     return fig
-
-
-#: |Δf| (N) over the second half below which Δf counts as settled at zero: one tenth of a
-#: millinewton, 0.002 % of the hover thrust per rotor (4.9 N)
-DELTA_F_SETTLED_N = 1e-4
 
 
 def fig_lyapunov(cases: Sequence[Case]) -> Any:

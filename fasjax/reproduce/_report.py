@@ -6,6 +6,7 @@ following ``SUMMARY_SCHEMA``) -> :func:`render_report` (Markdown from the summar
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import re
 from collections.abc import Sequence
@@ -14,8 +15,11 @@ from typing import Any
 import numpy as np
 
 from .. import __version__
+from .._config import Config
 from .._gains import design
+from .._jsonable import jsonable as _plain
 from ._cases import Case, reduction_percent
+from ._claims import check_claims
 from ._figures import FIGURES
 from ._schema import SUMMARY_FORMAT
 from ._settings import (
@@ -29,23 +33,16 @@ from ._settings import (
 
 
 def jsonable(obj: Any) -> Any:
-    """Plain JSON types; non-finite floats become None."""
-    if isinstance(obj, dict):
-        return {str(k): jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [jsonable(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return jsonable(obj.tolist())
-    if isinstance(obj, bool | np.bool_):
-        return bool(obj)
-    if isinstance(obj, int | np.integer):
-        return int(obj)
-    if isinstance(obj, float | np.floating):
-        f = float(obj)
-        return f if math.isfinite(f) else None
-    if isinstance(obj, complex):
-        return [obj.real, obj.imag]
-    return obj
+    """Plain JSON types; non-finite floats become None, pytrees their parameters."""
+    return _plain(obj)
+
+
+def config_record(cfg: Config) -> dict[str, Any]:
+    """Every field of a :class:`fasjax.Config` as plain JSON (the reference, disturbance and
+    plant as their class and parameters), plus its gains variant."""
+    out = {f.name: jsonable(getattr(cfg, f.name)) for f in dataclasses.fields(cfg)}
+    out["gains_variant"] = cfg.gains_variant
+    return out
 
 
 def _reductions(case: dict[str, Any], nominal: dict[str, Any]) -> dict[str, Any]:
@@ -70,13 +67,13 @@ def settings_record(settings: ReproduceSettings) -> dict[str, Any]:
         mu=cfg.mu, p_method=cfg.p_method, lyapunov_q=cfg.lyapunov_q,
         Q=f"{cfg.lyapunov_q:g} I" if cfg.p_method == "lyapunov" else "unused (P = V^-T V^-1)",
         gains_variant=cfg.gains_variant, eq19=cfg.eq19, epsilon=cfg.epsilon,
-        rho=list(cfg.rho), x_poles=list(cfg.settings()["x_poles"]),
-        z_poles=list(cfg.settings()["z_poles"]), u_max=list(cfg.u_max),
-        saturate=cfg.saturate, precision=settings.precision, disturbance=repr(cfg.disturbance),
-        reference=repr(cfg.reference), mass=cfg.mass, inertia=cfg.inertia,
-        gravity=cfg.gravity, gains_file=settings.gains_file, compare=settings.compare,
+        rho=list(cfg.rho), x_poles=jsonable(cfg.x_poles), z_poles=jsonable(cfg.z_poles),
+        u_max=list(cfg.u_max), saturate=cfg.saturate, precision=settings.precision,
+        disturbance=jsonable(cfg.disturbance), reference=jsonable(cfg.reference),
+        mass=cfg.mass, inertia=cfg.inertia, gravity=cfg.gravity,
+        gains_file=settings.gains_file, compare=settings.compare,
         sensitivity=settings.sensitivity, full=settings.full,
-        justifications=dict(JUSTIFICATIONS), config=cfg.settings())
+        justifications=dict(JUSTIFICATIONS), config=config_record(cfg))
 
 
 def build_summary(settings: ReproduceSettings, cases: Sequence[Case],
@@ -106,8 +103,21 @@ def build_summary(settings: ReproduceSettings, cases: Sequence[Case],
                    bound_V=float(g.bound)),
         cases=metrics, reductions=_reductions(metrics["robust"], nominal),
         other_reductions=others, sensitivity=sensitivity,
+        findings=dict(reproduced=_reproduced(metrics["robust"], nominal, settings),
+                      tolerance_pp=settings.tolerance_pp,
+                      sensitivity_reproduces=None if sensitivity is None else
+                      bool(sensitivity["reproduces_paper"]),
+                      claims=check_claims(cases)),
         compare=dict(requested=settings.compare, baselines=baselines, note=note),
         files=files, timing_s=timing))
+
+
+def _reproduced(robust: dict[str, Any], nominal: dict[str, Any],
+                settings: ReproduceSettings) -> bool:
+    """Whether this run's reductions both lie within the tolerance of the paper's."""
+    red = _reductions(robust, nominal)
+    return all(v["difference_pp"] is not None and math.isfinite(v["difference_pp"])
+               and abs(v["difference_pp"]) <= settings.tolerance_pp for v in red.values())
 
 
 # --------------------------------------------------------------------------------------
@@ -243,6 +253,53 @@ def verdict(sens: dict[str, Any]) -> str:
     return out
 
 
+def _vector(values: Sequence[Any], digits: int) -> str:
+    """A vector of numbers as "[7.5, 19.25, 17.75, 7]"."""
+    return "[" + ", ".join(fmt(v, digits) for v in values) + "]"
+
+
+def findings_markdown(summary: dict[str, Any]) -> list[str]:
+    """The report's opening: what was reproduced and what not, with the measured numbers
+    beside the paper's, why, and each qualitative claim of Section 5 checked."""
+    red = summary["reductions"]
+    f = summary["findings"]
+    sens = summary["sensitivity"]
+    tol = f["tolerance_pp"]
+    nums = "; ".join(
+        f"{_ERR_LABEL[k].replace(chr(92), '')} {_pct(v['measured_percent'])} lower with the "
+        f"compensator (paper {v['paper_percent']} %, "
+        f"{'—' if v['difference_pp'] is None else format(v['difference_pp'], '+.1f')} pp)"
+        for k, v in red.items())
+    out = ["## Findings", "",
+           f"- **The paper's reductions of the maximum errors (Fig. 3) are "
+           f"{'reproduced' if f['reproduced'] else 'not reproduced'}** at this run's "
+           f"settings (within ±{fmt(tol)} percentage points counts): {nums}."]
+    if sens is None:
+        out.append("- No sensitivity study was run (--no-sensitivity): whether another of the "
+                   "paper's unstated choices reproduces its numbers is not measured here.")
+    else:
+        out.append("- **Over the unstated choices**: " + verdict(sens).replace("**", "")
+                   + f" ({sens['n_diverged']} of {sens['n_rows']} combinations diverge.)")
+        ok = [r for r in sens["rows"] if not r["diverged"]]
+        if ok:
+            ex = [r["reduction_ex_percent"] for r in ok]
+            ez = [r["reduction_ez_percent"] for r in ok]
+            out.append(f"- **Why**: the paper states neither the initial state, nor μ, nor P, "
+                       "and the compensator's gain (ρ²/4ε)·P_L scales with P: over the "
+                       f"combinations that did not diverge the reduction of max |e_x| runs "
+                       f"from {min(ex):.1f} % to {max(ex):.1f} % and that of max |e_z| from "
+                       f"{min(ez):.1f} % to {max(ez):.1f} % (paper: 40.9 %, 53.0 %); from rest "
+                       "at the origin, the 1 m initial z-error is every case's max |e_z|.")
+    claims = f["claims"]
+    if claims:
+        out.append("- **The qualitative claims of Section 5**, measured on this run (the "
+                   "criterion of each in brackets):")
+        for c in claims:
+            out.append(f"    - {c['paper']}: **{'holds' if c['holds'] else 'does not hold'}**"
+                       f": {c['measured']} [{c['criterion']}].")
+    return out + [""]
+
+
 def render_report(summary: dict[str, Any]) -> str:
     """report.md, from the summary alone."""
     s = summary["settings"]
@@ -252,7 +309,7 @@ def render_report(summary: dict[str, Any]) -> str:
            f"Produced by `{summary['command']}` (fasjax {summary['fasjax_version']}). "
            "Every number below comes from this run; the same data are in `summary.json` "
            "(schema: `docs/reproduce_schema.json`) and the figure data in `figure_data.npz`.",
-           "", "## What this run did", ""]
+           "", *findings_markdown(summary), "## What this run did", ""]
     sens = summary["sensitivity"]
     srun = ("no sensitivity study (--no-sensitivity)" if sens is None else
             f"the sensitivity table ({sens['n_rows']} combinations, horizon "
@@ -283,9 +340,9 @@ def render_report(summary: dict[str, Any]) -> str:
                 ["initial-state choice", "", s["justifications"]["initial_state"]]]), ""]
     g = summary["gains"]
     out += ["## Gains", "",
-            f"A^x = {[fmt(v, 6) for v in g['A_x']]}, A^z = {[fmt(v, 6) for v in g['A_z']]}; "
-            f"with the compensator K^x = {[fmt(v, 5) for v in g['K_x']]}, "
-            f"K^z = {[fmt(v, 5) for v in g['K_z']]}; Theorem 1 bound on V: ε/μ = "
+            f"A^x = {_vector(g['A_x'], 6)}, A^z = {_vector(g['A_z'], 6)}; "
+            f"with the compensator K^x = {_vector(g['K_x'], 5)}, "
+            f"K^z = {_vector(g['K_z'], 5)}; Theorem 1 bound on V: ε/μ = "
             f"{fmt(g['bound_V'])}.", "", "## Results", ""]
     names = list(cases)
     out += [_table(["metric"] + [cases[n]["label"] for n in names],

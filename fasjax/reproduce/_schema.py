@@ -13,7 +13,7 @@ from typing import Any
 
 from ._cases import CASE_METRICS
 
-SUMMARY_FORMAT = "fasjax-reproduce-summary/1"
+SUMMARY_FORMAT = "fasjax-reproduce-summary/2"
 
 _NUM = {"type": "number"}
 _NUM_OR_NULL = {"type": ["number", "null"]}
@@ -30,6 +30,18 @@ def _obj(props: dict[str, Any], required: list[str] | None = None, *,
             "additionalProperties": extra}
 
 
+#: a pytree (disturbance, reference, plant) as its class name and parameters
+_PYTREE = {"type": "object", "required": ["type"], "properties": {"type": _STR},
+           "description": "the class name (\"type\") and every parameter as numbers"}
+_PYTREE_OR_NULL = {"oneOf": [_PYTREE, {"type": "null"}]}
+_POLES = {"type": "array", "items": {"oneOf": [_NUM, {"type": "array", "items": _NUM,
+                                                        "minItems": 2, "maxItems": 2}]},
+          "description": "eigenvalues in 1/s; a complex one as [re, im]"}
+_CLAIM = _obj({"claim": _STR, "paper": _STR, "criterion": _STR, "holds": _BOOL,
+               "measured": _STR, "values": {"type": "object"}})
+_FINDINGS = _obj({"reproduced": _BOOL, "tolerance_pp": _NUM,
+                  "sensitivity_reproduces": {"type": ["boolean", "null"]},
+                  "claims": {"type": "array", "items": _CLAIM}})
 _BOOL_METRICS = ("failed", "bound_violation")
 _CASE = _obj(dict({"label": _STR, "controller": {"type": ["string", "null"]}},
                   **{k: (_BOOL if k in _BOOL_METRICS else _NUM_OR_NULL) for k in CASE_METRICS}))
@@ -57,7 +69,9 @@ SUMMARY_SCHEMA: dict[str, Any] = {
     "description": "Result of `fasjax reproduce`: the paper's Section 5 with and without the "
                    "robust compensator, every setting used, and the sensitivity table. Units: "
                    "m, s, rad, N; inputs u1 in m/s^2, u2 in rad/s^2; reductions in percent "
-                   "(100 (1 - robust/nominal)); non-finite values are null.",
+                   "(100 (1 - robust/nominal)); non-finite values are null; the disturbance, the "
+                   "reference and the plant are objects naming their class (\"type\") with "
+                   "every parameter as numbers; \"findings\" checks the paper's claims.",
     **_obj({
         "format": {"const": SUMMARY_FORMAT},
         "fasjax_version": _STR,
@@ -70,13 +84,15 @@ SUMMARY_SCHEMA: dict[str, Any] = {
             "integrator": _STR, "control": _STR, "mu": _NUM,
             "p_method": {"enum": ["lyapunov", "eigvec"]}, "lyapunov_q": _NUM, "Q": _STR,
             "gains_variant": _STR, "eq19": {"enum": ["corrected", "printed"]},
-            "epsilon": _NUM, "rho": _VEC, "x_poles": {"type": "array"},
-            "z_poles": {"type": "array"}, "u_max": _VEC, "saturate": _BOOL,
-            "precision": {"enum": ["float32", "float64"]}, "disturbance": _STR, "reference": _STR,
+            "epsilon": _NUM, "rho": _VEC, "x_poles": _POLES, "z_poles": _POLES, "u_max": _VEC,
+            "saturate": _BOOL, "precision": {"enum": ["float32", "float64"]},
+            "disturbance": _PYTREE_OR_NULL, "reference": _PYTREE,
             "mass": _NUM, "inertia": _NUM, "gravity": _NUM,
             "gains_file": {"type": ["string", "null"]}, "compare": _BOOL,
             "sensitivity": _BOOL, "full": _BOOL, "justifications": {"type": "object"},
-            "config": {"type": "object"}}),
+            "config": {"type": "object", "properties": {
+                "reference": _PYTREE, "disturbance": _PYTREE_OR_NULL,
+                "plant": _PYTREE_OR_NULL, "x_poles": _POLES, "z_poles": _POLES}}}),
         "gains": _obj({"A_x": _VEC, "A_z": _VEC, "K_x": _VEC, "K_z": _VEC, "P_x": _MAT,
                        "P_z": _MAT, "bound_V": _NUM}),
         "cases": {"type": "object", "required": ["nominal", "robust"],
@@ -84,6 +100,7 @@ SUMMARY_SCHEMA: dict[str, Any] = {
         "reductions": _REDUCTIONS,
         "other_reductions": {"type": "object", "additionalProperties": _REDUCTIONS},
         "sensitivity": {"oneOf": [_SENSITIVITY, {"type": "null"}]},
+        "findings": _FINDINGS,
         "compare": _obj({"requested": _BOOL, "baselines": {"type": "array", "items": _STR},
                          "note": _STR}),
         "files": {"type": "array", "items": _STR},
