@@ -23,6 +23,7 @@ import numpy as np
 import fasjax as fj
 from fasjax._folder import ResultsFolder, read_record
 from fasjax._io import atomic_write_json, atomic_write_text
+from fasjax._schemas import TUNE_FORMAT
 from fasjax._spec import differences
 from fasjax.errors import ConfigError
 
@@ -242,8 +243,8 @@ def _write_comparison(out: pathlib.Path, spec: Spec, test: dict, sec5: dict, tex
                   compare.markdown_table(rows, compare.SECTION5_COLUMNS), ""]
     atomic_write_text(out / "comparison.md", "\n".join(lines))
     atomic_write_json(out / "comparison.json", {
-        "verdict": text, "test": test, "section5": sec5, "race": race_summary,
-        "robust": robust_info,
+        "format": TUNE_FORMAT, "verdict": text, "test": test, "section5": sec5,
+        "race": race_summary, "robust": robust_info,
         "train": {"best_loss": state.best_loss, "best_iteration": state.best_iteration,
                   "iterations": state.iteration, "stop_reason": state.stop_reason,
                   "feasible": state.best_feasible, "gradient_cost": state.gradient_cost},

@@ -80,14 +80,15 @@ def _from_environment(args: Any) -> None:
 def run(args: Any) -> int:
     from fasjax import sweep
     from fasjax.sweep.launch import Distributed, Launch, launch, report
-    from fasjax.sweep.workers import parse_workers, worker_place
+    from fasjax.sweep.workers import parse_workers, worker_place, worker_share
 
     worker = worker_place()  # a worker: pinned before JAX starts its backend
     _from_environment(args)
     how = Launch(workers=parse_workers(args.workers), devices=args.devices, quiet=args.quiet,
                  summary=not args.no_summary, figures=not args.no_figures, fresh=args.fresh,
                  distributed=Distributed(args.coordinator, args.num_processes,
-                                         args.process_id, args.distributed), worker=worker)
+                                         args.process_id, args.distributed), worker=worker,
+                 share=worker_share() if worker is not None else "chunks")
     if args.spec in ACTIONS:
         if not args.folders:
             raise UsageError(f"`fasjax sweep {args.spec}` needs a results folder DIR")

@@ -20,6 +20,7 @@ from .._config import Config, paper_setup
 from .._disturbance import SumOf
 from .._folder import ResultsFolder, read_npz, write_npz
 from .._io import atomic_write_json, atomic_write_text
+from .._schemas import COMPARE_FORMAT
 from .._simulate import simulate, simulate_batch, steps_for
 from .._spec import check_precision_enabled
 from ..controllers import describe_controllers, entry_config, entry_controller
@@ -148,7 +149,8 @@ def run_compare(spec: Mapping[str, Any], out: str | os.PathLike, *, fresh: bool 
     finally:
         bar.close()
     docs = describe_controllers()
-    summary = {"settings": {**spec, "command": command, "version": _version()},
+    summary = {"format": COMPARE_FORMAT,
+               "settings": {**spec, "command": command, "version": _version()},
                "controllers": {c["label"]: docs[c["name"]] + (
                    "" if c["gains"] is None else " (tuned gains)") for c in spec["controllers"]},
                "paper": {n: scalar_metrics(_metrics_of(found["paper"][n])) for n in labels},

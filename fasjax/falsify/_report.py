@@ -14,6 +14,7 @@ import numpy as np
 
 from .._io import atomic_write_bytes, atomic_write_json, atomic_write_text
 from .._plotting import clip_to, new_figure, png_bytes
+from .._schemas import FALSIFY_FORMAT
 from ._properties import PROPERTIES
 from ._result import FalsifyResult, MethodRun
 
@@ -97,7 +98,7 @@ def write_report(out: pathlib.Path, result: FalsifyResult, figures: Sequence[str
     """``summary.json`` and ``report.md``: findings first, then each (controller, property)
     with every method's worst value at the same budget."""
     spec = result.spec
-    summary: dict[str, Any] = {"format": "fasjax-falsify-summary/1", "command": command,
+    summary: dict[str, Any] = {"format": FALSIFY_FORMAT, "command": command,
                                "budget": spec["budget"], "seeds": spec["seeds"],
                                "methods": spec["methods"], "results": []}
     lines = [f"# Falsification: {spec['name']}", "", "## Findings", ""]

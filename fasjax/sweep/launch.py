@@ -63,6 +63,8 @@ class Launch:
         fresh: discard an earlier sweep's results in the folder first.
         distributed: a ``jax.distributed`` job, or None.
         worker: (index, count) when this process is a worker of a local parent.
+        share: how a worker's share is cut: "chunks", or "blocks" when the sweep has fewer
+            unfinished chunks than workers (see :func:`fasjax.sweep.run_sweep`).
     """
 
     workers: int | None = None
@@ -73,6 +75,7 @@ class Launch:
     fresh: bool = False
     distributed: Distributed = Distributed()
     worker: tuple[int, int] | None = None
+    share: str = "chunks"
 
 
 def launch(spec: SweepSpec, out: str | pathlib.Path, how: Launch) -> int:
@@ -96,8 +99,11 @@ def launch(spec: SweepSpec, out: str | pathlib.Path, how: Launch) -> int:
     if n_workers > 1:
         return _run_in_workers(spec, out, n_workers, how)
     place = how.worker or (None, None)
+    progress_file = None if how.worker is None else workers.progress_path(out, how.worker[0])
     res = run_sweep(spec, out, devices=devices, progress=not how.quiet, summarize=how.summary,
-                    figures=how.figures, process_index=place[0], process_count=place[1])
+                    figures=how.figures, process_index=place[0], process_count=place[1],
+                    share=how.share if how.worker is not None else "chunks",
+                    progress_file=progress_file)
     rec = res.record
     rate = rec["rollouts_per_s"]
     print(f"process {rec['process']}/{rec['processes']}: {len(res.computed)} chunk(s) computed, "
@@ -114,7 +120,7 @@ def launch(spec: SweepSpec, out: str | pathlib.Path, how: Launch) -> int:
 
 def worker_count(how: Launch, spec: SweepSpec, out: str) -> int:
     """How many local worker processes: 1 inside a worker, a jax.distributed process, with
-    ``devices``, or on an accelerator (automatic); else ``workers``, capped at the chunks of
+    ``devices``, or on an accelerator (automatic); else ``workers``, capped at the blocks of
     ``out`` still to compute (a finished sweep is only summarised, in this process)."""
     if how.worker is not None or how.distributed.requested:
         return 1
@@ -129,21 +135,26 @@ def worker_count(how: Launch, spec: SweepSpec, out: str) -> int:
         n = how.workers
     if n <= 1:
         return 1
-    return max(1, min(n, workers.unfinished_count(out, spec)))
+    return max(1, min(n, workers.unfinished_blocks(out, spec)))
 
 
 def _run_in_workers(spec: SweepSpec, out: str, n_workers: int, how: Launch) -> int:
+    from .runner import assemble_blocks
     from .summary import write_summary
 
+    # fewer chunks than workers: the workers share the chunks' blocks instead
+    share = "blocks" if workers.unfinished_count(out, spec) < n_workers else "chunks"
     try:
         run = workers.run_in_workers(spec, out, n_workers, progress=not how.quiet,
-                                     x64=spec.precision == "float64")
+                                     x64=spec.precision == "float64", share=share)
     except workers.WorkerError as exc:
         print(f"fasjax sweep: error: {exc}", file=sys.stderr)
         return 1
+    assembled = assemble_blocks(out, spec)
     rate = run["rollouts_per_s"]
-    print(f"{n_workers} worker processes: {len(run['computed'])} chunk(s) computed"
-          + (f", {rate:.4g} trajectories/s" if rate and run["computed"] else ""),
+    print(f"{n_workers} worker processes: {len(run['computed']) + len(assembled)} chunk(s) "
+          "computed" + (" (their blocks shared out)" if share == "blocks" else "")
+          + (f", {rate:.4g} trajectories/s" if rate and run["rollouts"] else ""),
           file=sys.stderr)
     if len(store.finished_chunks(out, spec)) != spec.n_chunks:
         print(f"fasjax sweep: error: the workers ended but chunks of {out} are missing; run "

@@ -13,12 +13,11 @@ from typing import Any
 import numpy as np
 
 from .._io import atomic_write_json, atomic_write_text
+from .._schemas import SWEEP_FORMAT as SUMMARY_FORMAT
 from .figures import write_figures
 from .spec import SweepSpec
 from .statistics import ERROR_METRICS, STATS, SUMMARY_METRICS, controller_summary
 from .store import load_results
-
-SUMMARY_FORMAT = "fasjax-sweep-summary/1"
 
 
 def summarize(spec: SweepSpec, results: dict[str, Any]) -> dict[str, Any]:

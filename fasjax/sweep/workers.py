@@ -45,8 +45,10 @@ WORKER_ENV = "FASJAX_SWEEP_WORKER"
 #: workers than the available memory holds
 WORKER_MEMORY_BYTES = 1 << 30
 
-#: seconds between two looks at the chunk files (progress bar) and the workers' state
+#: seconds between two looks at the workers' progress files and state
 POLL_S = 0.25
+#: how a worker's share is cut, "chunks" or "blocks" (see :func:`fasjax.sweep.run_sweep`)
+SHARE_ENV = "FASJAX_SWEEP_SHARE"
 
 
 def schedulable_cpus() -> list[int]:
@@ -156,9 +158,36 @@ def _worker_command(out: pathlib.Path, x64: bool) -> list[str]:
             "--no-summary", "--workers", "1", "--precision", "float64" if x64 else "float32"]
 
 
-def _worker_env(index: int, count: int, cpu: int) -> dict[str, str]:
+def worker_share() -> str:
+    """In a worker: how its share is cut ("chunks" unless the parent said "blocks")."""
+    share = os.environ.get(SHARE_ENV, "chunks")
+    if share not in ("chunks", "blocks"):
+        raise SpecError(f"{SHARE_ENV} must be 'chunks' or 'blocks', got {share!r}")
+    return share
+
+
+def progress_path(out: str | os.PathLike, index: int) -> pathlib.Path:
+    """Where worker ``index`` keeps the count of trajectory-steps it has computed."""
+    return pathlib.Path(out) / "runs" / f"progress-worker-{index:04d}.json"
+
+
+def _worker_steps(out: pathlib.Path, n_workers: int) -> int:
+    """The trajectory-steps the workers have computed so far (from their progress files)."""
+    import json
+
+    total = 0
+    for i in range(n_workers):
+        try:
+            total += int(json.loads(progress_path(out, i).read_text(encoding="utf-8"))["steps"])
+        except (OSError, ValueError, KeyError, TypeError):
+            continue
+    return total
+
+
+def _worker_env(index: int, count: int, cpu: int, share: str = "chunks") -> dict[str, str]:
     env = dict(os.environ)
     env[WORKER_ENV] = f"{index}/{count}/{cpu}/{os.getpid()}"
+    env[SHARE_ENV] = share
     env["JAX_NUM_CPU_DEVICES"] = "1"
     env["PJRT_NPROC"] = "1"  # one intra-op thread: XLA compiles without task splitting
     package_root = str(pathlib.Path(__file__).resolve().parents[2])
@@ -195,12 +224,21 @@ def unfinished_count(out: str | os.PathLike, spec: SweepSpec) -> int:
     return sum(store.chunk_path(out, c).name not in have for c in range(spec.n_chunks))
 
 
+def unfinished_blocks(out: str | os.PathLike, spec: SweepSpec) -> int:
+    """Blocks (one controller's ``block`` trajectories) of the chunks without a file yet; a
+    lower bound where a control-period family splits a chunk into more blocks."""
+    have = _finished_names(pathlib.Path(out))
+    return sum(len(spec.controllers) * -(-spec.chunk(c).count // spec.block)
+               for c in range(spec.n_chunks) if store.chunk_path(out, c).name not in have)
+
+
 class WorkerError(RuntimeError):
     """A worker process failed; the message names it and quotes the end of its log."""
 
 
 def run_in_workers(spec: SweepSpec, out: str | os.PathLike, n_workers: int, *,
-                   progress: bool = True, x64: bool = False) -> dict[str, Any]:
+                   progress: bool = True, x64: bool = False,
+                   share: str = "chunks") -> dict[str, Any]:
     """Run (or resume) a sweep in ``n_workers`` local worker processes and wait for them.
 
     The folder is prepared here first (so that the workers find the spec), the workers
@@ -215,16 +253,16 @@ def run_in_workers(spec: SweepSpec, out: str | os.PathLike, n_workers: int, *,
     n_workers = max(1, int(n_workers))
     (out / "runs").mkdir(parents=True, exist_ok=True)
     cpus = schedulable_cpus() if hasattr(os, "sched_setaffinity") else []
-    n_ctrl = len(spec.controllers)
-    names = {store.chunk_path(out, c).name: spec.chunk(c).count * n_ctrl
-             for c in range(spec.n_chunks)}
-    total = sum(names.values())
-    done_at_start = sum(names.get(n, 0) for n in _finished_names(out))
-    from tqdm import tqdm
+    from .._progress import STEP_UNIT, Progress
 
-    bar = tqdm(total=total, initial=done_at_start, unit="traj", unit_scale=True,
-               desc=f"sweep [{n_workers} workers]", disable=not progress, file=sys.stderr,
-               dynamic_ncols=True, smoothing=0.05)
+    steps = spec.n_steps * len(spec.controllers)
+    names = {store.chunk_path(out, c).name: spec.chunk(c).count * steps
+             for c in range(spec.n_chunks)}
+    done_at_start = sum(names.get(n, 0) for n in _finished_names(out))
+    for i in range(n_workers):
+        progress_path(out, i).unlink(missing_ok=True)
+    bar = Progress(sum(names.values()), initial=done_at_start, unit=STEP_UNIT,
+                   desc=f"sweep [{n_workers} workers]", enabled=progress)
     procs: list[subprocess.Popen] = []
     logs = []
     t0 = time.perf_counter()
@@ -234,15 +272,11 @@ def run_in_workers(spec: SweepSpec, out: str | os.PathLike, n_workers: int, *,
             log = open(log_path(out, i), "w", encoding="utf-8")  # noqa: SIM115
             logs.append(log)
             procs.append(subprocess.Popen(_worker_command(out, x64), env=_worker_env(
-                i, n_workers, cpu), stdin=subprocess.DEVNULL, stdout=log,
+                i, n_workers, cpu, share), stdin=subprocess.DEVNULL, stdout=log,
                 stderr=subprocess.STDOUT))
-        shown = done_at_start
         while True:
             codes = [p.poll() for p in procs]
-            now = sum(names.get(n, 0) for n in _finished_names(out))
-            if now > shown:
-                bar.update(now - shown)
-                shown = now
+            bar.set_to(done_at_start + _worker_steps(out, n_workers))
             failed = [i for i, c in enumerate(codes) if c not in (None, 0)]
             if failed:
                 i = failed[0]
