@@ -52,3 +52,26 @@ def test_compare_bad_input_exits_2(tmp_path, capsys):
     assert "--batch" in capsys.readouterr().err
     assert main(["compare", "--out", str(tmp_path), "--t-final", "1.0005"]) == 2
     assert "--t-final" in capsys.readouterr().err
+
+
+def test_compare_figures_and_summary_pass_the_checks_and_quiet_is_silent(tmp_path, capsys):
+    from _figures import check_figures
+    from _outputs import check_summary
+
+    from fasjax._folder import read_npz
+    from fasjax.compare._report import make_figures
+
+    out = tmp_path / "cmp"
+    assert main(["compare", "--out", str(out), "--controllers", "fas,fas_nominal,eso_fas",
+                 "--t-final", "0.4", "--dt", "0.002", "--batch", "3", "--batch-t-final", "0.4",
+                 "--seed", "1", "--quiet"]) == 0
+    assert capsys.readouterr().err == ""  # --quiet: no bar, no messages
+    summary = check_summary(out / "summary.json", "compare_summary")
+    assert summary["format"] == "fasjax-compare-summary/1"
+    labels = list(summary["paper"])
+    paper = {n: read_npz(out / "parts" / f"paper__{n}.npz") for n in labels}
+    batch = {n: {k[2:]: v for k, v in read_npz(out / "parts" / f"batch__{n}.npz").items()
+                 if k.startswith("m_")} for n in labels}
+    figs = make_figures(paper, batch, fj.paper_setup().u_max)
+    assert all((out / name).exists() for name in figs)
+    check_figures(figs)

@@ -215,3 +215,22 @@ def test_sigkill_then_the_same_command_gives_the_same_worst_json(tmp_path):
     b = json.loads((tmp_path / "run" / "worst.json").read_text())
     assert _without_seconds(a) == _without_seconds(b)
     assert math.isfinite(a["properties"][0]["cases"]["fas"]["objective_f64"])
+
+
+def test_falsify_figures_and_summary_pass_the_checks(tmp_path):
+    from _figures import check_figures
+    from _outputs import check_summary
+
+    from fasjax.falsify._report import make_figures
+
+    text = TINY.format(methods='["monte_carlo", "one_plus_one"]').replace(
+        "budget = 24", "budget = 8") + '[[properties]]\nname = "input_bound"\nthreshold = 1.0\n'
+    result = fz.falsify(fz.parse_spec(text), tmp_path / "out", quiet=True)
+    figs = make_figures(result)
+    assert {f"search_fas_{p}.png" for p in ("max_abs_ex", "input_bound")} <= set(figs)
+    assert all((tmp_path / "out" / "figures" / name).exists() for name in figs)
+    check_figures(figs)
+    summary = check_summary(tmp_path / "out" / "summary.json", "falsify_summary")
+    assert [r["property"] for r in summary["results"]] == ["max_abs_ex", "input_bound"]
+    report = (tmp_path / "out" / "report.md").read_text()
+    assert report.index("## Findings") < report.index("## `fas`")

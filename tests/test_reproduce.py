@@ -295,3 +295,86 @@ def test_unwritable_output_folder(tmp_path, capsys):
         err = capsys.readouterr().err
         assert rc == 2 and len(err.strip().splitlines()) == 1 and "Traceback" not in err
         assert str(out) in err
+
+
+# ---- figures and reports a reviewer would accept ------------------------------------------
+def test_every_figure_passes_the_reviewers_checks_with_many_cases(tmp_path):
+    """Baselines and tuned gains beside the paper's two cases: legends off the data, units
+    on every axis, titles; the lines drawn are still the simulated signals."""
+    from _figures import check_figures
+
+    gains = tmp_path / "tuned.json"
+    fj.save_gains(gains, x_poles=(-2.0, -3.0, -4.0, -5.0), z_poles=(-2.0, -3.0), epsilon=1e-4,
+                  mu=1.0, method="test")
+    settings = ReproduceSettings(t_final=0.5, save_every=1, sensitivity=False, compare=True,
+                                 gains_file=str(gains))
+    cases = run_cases(settings)
+    assert len(cases) >= 4
+    figs = make_figures(cases)
+    assert set(figs) == set(FIGURES)
+    with warnings.catch_warnings():
+        warnings.filterwarnings("error", message=".*layout not applied")  # a collapsed layout
+        check_figures(figs)
+    # fig 5's panel of f1 - f2 draws it in N (its ticks read mN)
+    robust = next(c for c in cases if c.name == "robust")
+    line = next(ln for ln in figs["fig5_thrusts"].axes[2].get_lines()
+                if ln.get_label() == robust.label)
+    np.testing.assert_allclose(line.get_ydata(), robust.result["f1"] - robust.result["f2"])
+    assert "mN" in figs["fig5_thrusts"].axes[2].get_ylabel()
+
+
+def test_report_opens_with_findings_measured_on_the_saved_signals(run_dir):
+    from _outputs import check_summary
+
+    summary = check_summary(run_dir / "summary.json", "reproduce_summary")
+    report = (run_dir / "report.md").read_text()
+    findings = report[report.index("## Findings"):report.index("## What this run did")]
+    assert report.index("## Findings") < report.index("## Settings")
+    sens = summary["sensitivity"]
+    assert f"{sens['n_rows']} combinations" in findings
+    assert ("not reproduced" in findings) == (not summary["findings"]["reproduced"])
+    red = summary["reductions"]["max_abs_ex"]
+    assert f"{red['measured_percent']:.1f} %" in findings and "paper 40.9 %" in findings
+    # every claim of Section 5 is in the findings, marked
+    claims = {c["claim"]: c for c in summary["findings"]["claims"]}
+    assert set(claims) == {"fig2_tracking", "fig4_transient", "fig5_delta_f",
+                           "inputs_realizable", "theorem1_z", "theorem1_x"}
+    for c in claims.values():
+        assert c["paper"] in findings
+    # Δf over the first quarter and the second half, from the saved thrusts
+    data = np.load(run_dir / "figure_data.npz")
+    t = data["robust/time"]
+    df = np.abs(data["robust/f1"] - data["robust/f2"])
+    first, tail = df[t <= 0.25 * t[-1]].max(), df[t >= 0.5 * t[-1]].max()
+    v = claims["fig5_delta_f"]["values"]
+    assert v["first_quarter_N"] == pytest.approx(first, rel=1e-12)
+    assert v["second_half_N"] == pytest.approx(tail, rel=1e-12)
+    assert claims["fig5_delta_f"]["holds"] == bool(tail <= 0.1 * first)
+    # the distance to the reference over the first quarter, from the saved states
+    dist = {}
+    for name in ("nominal", "robust"):
+        s, r = data[f"{name}/states"], data[f"{name}/reference"]
+        d = np.hypot(s[:, 0] - r[:, 0], s[:, 1] - r[:, 1])
+        dist[name] = d[data[f"{name}/time"] <= 0.25 * t[-1]].max()
+    np.testing.assert_allclose(claims["fig4_transient"]["values"]["first_quarter_m"],
+                               [dist["nominal"], dist["robust"]], rtol=1e-9)
+    cases = summary["cases"]
+    assert claims["inputs_realizable"]["holds"] == bool(
+        cases["robust"]["peak_u1"] <= 50 and cases["robust"]["peak_u2"] <= 50
+        and cases["robust"]["min_thrust"] > 0)
+    assert claims["theorem1_x"]["holds"] == bool(cases["robust"]["theorem1_ratio_x"] <= 1.001)
+
+
+def test_summary_stores_pytrees_as_parameters_and_the_report_numbers_as_numbers(run_dir):
+    summary = json.loads((run_dir / "summary.json").read_text())
+    s = summary["settings"]
+    assert s["disturbance"] == {"type": "Sinusoid", "amplitude": [0.02] * 3,
+                                "frequency": [math.pi] * 3, "phase": [0.0] * 3,
+                                "bias": [0.0] * 3}
+    assert s["reference"] == {"type": "PaperReference", "amplitude_x": 1.0,
+                              "amplitude_z": 1.0, "frequency": 1.0}
+    assert s["config"]["disturbance"] == s["disturbance"]
+    assert s["x_poles"] == [-1.0, -1.5, -2.0, -2.5]
+    report = (run_dir / "report.md").read_text()
+    assert "A^x = [7.5, 19.25, 17.75, 7], A^z = [1.5, 2.5]" in report
+    assert "['" not in report

@@ -299,3 +299,66 @@ def test_merge_joins_other_hosts_folders_and_refuses_another_spec(work, tmp_path
     store.prepare(other, parse_spec(SPEC.replace("seed = 7", "seed = 8")))
     assert cli.main(["sweep", "merge", str(hosts[0]), str(other)]) == 2
     assert "holds another sweep spec" in capsys.readouterr().err
+
+
+# a 2 x 2 grid with a cell whose disturbance breaks Assumption 2 (no Theorem 1 check there)
+GRID = """
+name = "grid"
+samples = 4
+horizon = 0.2
+dt = 0.002
+seed = 2
+chunk_size = 4
+block = 2
+worst = 1
+controllers = ["fas", "fas_nominal"]
+[families.initial_state]
+scale = [0.05, 0.05, 0.05, 0.0, 0.0, 0.0]
+[grid]
+"sinusoid.amplitude" = [0.0, 0.5]
+"sinusoid.frequency" = [1.0, 4.0]
+"""
+
+
+def test_blocks_shared_out_give_the_same_bits_and_the_figures_pass_the_checks(tmp_path):
+    """Two processes sharing every chunk's blocks (what local workers do when a sweep has
+    fewer chunks than workers) write the same chunks as one process; the progress files
+    count every trajectory-step once; the figures and summary.json pass the checks."""
+    from _figures import check_figures
+    from _outputs import check_summary
+
+    from fasjax.sweep.figures import make_figures
+    from fasjax.sweep.runner import assemble_blocks
+    from fasjax.sweep.statistics import SUMMARY_METRICS
+
+    spec = parse_spec(GRID)
+    run_sweep(spec, tmp_path / "one", progress=False, figures=False)
+    for p in range(2):
+        res = run_sweep(spec, tmp_path / "two", progress=False, process_index=p,
+                        process_count=2, share="blocks", summarize=False,
+                        progress_file=tmp_path / f"progress{p}.json")
+        assert res.record["blocks_computed"] > 0 and not res.computed  # each had a share
+    assert assemble_blocks(tmp_path / "two", spec) == list(range(spec.n_chunks))
+    for c in range(spec.n_chunks):
+        with np.load(store.chunk_path(tmp_path / "one", c), allow_pickle=False) as za, \
+                np.load(store.chunk_path(tmp_path / "two", c), allow_pickle=False) as zb:
+            assert za.files == zb.files
+            for k in za.files:
+                assert za[k].tobytes() == zb[k].tobytes(), (c, k)
+    steps = sum(json.loads((tmp_path / f"progress{p}.json").read_text())["steps"]
+                for p in range(2))
+    assert steps == spec.n_trajectories * len(spec.controllers) * spec.n_steps
+    assert not list((tmp_path / "two" / "chunks" / "blocks").glob("*.npz"))
+    check_summary(tmp_path / "one" / "summary.json", "sweep_summary")
+    results = load_results(tmp_path / "one", spec, params=False, metrics=SUMMARY_METRICS)
+    figs = make_figures(spec, results)
+    assert {"grid_failure_rate.png", "grid_theorem1_inside.png", "worst_fas.png"} <= set(figs)
+    check_figures(figs)
+    for name in ("grid_failure_rate.png", "grid_theorem1_inside.png"):
+        norms = {(im.norm.vmin, im.norm.vmax) for ax in figs[name].axes for im in ax.images}
+        assert norms == {(0.0, 1.0)}, name  # rates on 0 .. 1
+    # the large amplitude breaks Assumption 2 everywhere: those cells are hatched, and said so
+    t1 = figs["grid_theorem1_inside.png"]
+    assert any("Assumption 2" in t.get_text() for leg in t1.legends for t in leg.get_texts())
+    ax = t1.axes[0]
+    assert "(m/s²" in ax.get_xlabel() and "(rad/s)" in ax.get_ylabel()

@@ -230,3 +230,32 @@ def test_baseline_cache_replays_an_interrupted_search(tmp_path, method):
     np.testing.assert_array_equal(best, best_ref)
     assert trace == trace_ref and len(trace) == 20
     assert min(trace) < trace[0]  # the search makes progress on a quadratic
+
+
+def test_tuning_figures_and_comparison_pass_the_checks(tmp_path, monkeypatch):
+    from _figures import check_figures
+    from _outputs import check_summary
+
+    from tuning import plots
+
+    drawn = {}
+    save_all = plots.save_all
+
+    def keep(out, history, curves):  # the data the run draws, for the same functions
+        drawn.update(history=history, curves=curves)
+        return save_all(out, history, curves)
+
+    monkeypatch.setattr(plots, "save_all", keep)
+
+    spec = tuning.spec_from_dict({
+        "params": {"per_channel_epsilon": False}, "simulation": {"t_final": 0.2},
+        "train": {"batch": 2}, "test": {"batch": 2, "section5": False},
+        "optimizer": {"iterations": 4, "patience": 0}, "checkpoint": {"every": 2},
+        "baseline": {"methods": ["random_search"], "budget_factor": 0.5}})
+    result = tuning.tune(spec, tmp_path, progress=False, log=lambda s: None)
+    doc = check_summary(tmp_path / "comparison.json", "tune_comparison")
+    assert doc["format"] == "fasjax-tune-comparison/1" and doc["verdict"] == result.verdict
+    figs = plots.make_figures(drawn["history"], drawn["curves"])
+    assert set(figs) == {"loss.png", "eigenvalues.png", "baseline.png"}
+    assert all((tmp_path / name).exists() for name in figs)
+    check_figures(figs)

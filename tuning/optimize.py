@@ -143,7 +143,7 @@ def train(problem: Problem, out_dir: str | pathlib.Path, *, progress: bool = Tru
 
     Raises :class:`NonFiniteError` on a NaN/inf loss or gradient, naming the iteration.
     """
-    from tqdm.auto import tqdm
+    from fasjax._progress import Progress
 
     spec: Spec = problem.spec
     o = spec.optimizer
@@ -164,8 +164,8 @@ def train(problem: Problem, out_dir: str | pathlib.Path, *, progress: bool = Tru
                                     multipliers=np.zeros(problem.batch),
                                     gradient_cost=float(getattr(problem, "gradient_cost", 1.0)))
         problem.multipliers = state.multipliers
-        bar = tqdm(total=o.iterations, initial=state.iteration, disable=not progress,
-                   desc="tune", dynamic_ncols=True)
+        bar = Progress(o.iterations, initial=state.iteration, enabled=progress, desc="tune",
+                       unit="iteration", unit_scale=False)
         try:
             while state.iteration < o.iterations and not state.stop_reason:
                 _iterate(problem, state, opt, schedule, path, h, bar)
@@ -277,10 +277,10 @@ def _iterate(problem: Problem, state: ckpt.TrainState, opt: optax.GradientTransf
         time.sleep(spec.debug.sleep)
     if o.patience and state.iteration - state.improved_at > o.patience:
         state.stop_reason = "converged"
+    bar.describe(f"loss {loss:.4g} |g| {row['grad_norm']:.2g} "
+                 f"{_describe(problem.pmap.values(state.theta))}"
+                 + ("" if accepted else " (step rejected)"))
     bar.update(1)
-    bar.set_postfix_str(f"loss {loss:.4g} |g| {row['grad_norm']:.2g} "
-                        f"{_describe(problem.pmap.values(state.theta))}"
-                        + ("" if accepted else " (step rejected)"))
 
 
 def _keep_best(state: ckpt.TrainState, parts: dict[str, float], loss: float, it: int,

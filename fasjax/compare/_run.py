@@ -20,6 +20,7 @@ from .._config import Config, paper_setup
 from .._disturbance import SumOf
 from .._folder import ResultsFolder, read_npz, write_npz
 from .._io import atomic_write_json, atomic_write_text
+from .._progress import STEP_UNIT, Progress
 from .._schemas import COMPARE_FORMAT
 from .._simulate import simulate, simulate_batch, steps_for
 from .._spec import check_precision_enabled
@@ -106,8 +107,6 @@ def run_compare(spec: Mapping[str, Any], out: str | os.PathLike, *, fresh: bool 
     A folder of the same spec resumes: every finished part is reused, so a killed run loses
     nothing. ``fresh`` recomputes everything (e.g. after editing a controller's code).
     """
-    from tqdm.auto import tqdm
-
     check_precision_enabled(spec["precision"])
     out_dir = pathlib.Path(out)
     results_folder(out_dir, spec).claim(fresh)
@@ -116,36 +115,43 @@ def run_compare(spec: Mapping[str, Any], out: str | os.PathLike, *, fresh: bool 
     labels = [c["label"] for c in spec["controllers"]]
     scen = None
     found: dict[str, dict[str, dict[str, np.ndarray]]] = {k: {} for k in KINDS}
-    jobs = [(c, kind) for c in spec["controllers"] for kind in KINDS]
-    bar = tqdm(total=len(jobs), desc="compare", unit="run", disable=quiet, file=sys.stderr,
-               dynamic_ncols=True)
-
-    def say(msg: str) -> None:
-        if not quiet:
-            bar.write(f"compare: {msg}", file=sys.stderr)
-
-    try:
-        for entry, kind in jobs:
-            label = entry["label"]
-            ccfg = entry_config(cfg, entry)
-            ctrl = entry_controller(cfg, entry)
-            key = fingerprint(spec, f"{kind}/{label}", ctrl)
-            path = parts / f"{kind}__{label}.npz"
+    jobs = []
+    for entry in spec["controllers"]:
+        ctrl = entry_controller(cfg, entry)
+        for kind in KINDS:
+            key = fingerprint(spec, f"{kind}/{entry['label']}", ctrl)
+            path = parts / f"{kind}__{entry['label']}.npz"
             data = read_npz(path)
             if data is not None and str(data.get("key", "")) != key:
                 data = None
+            jobs.append((entry, kind, ctrl, key, path, data))
+    steps = {"paper": steps_for(spec["t_final"], spec["dt"]),
+             "batch": spec["batch"]["n"] * steps_for(spec["batch"]["t_final"], spec["dt"])}
+    bar = Progress(sum(steps[j[1]] for j in jobs), desc="compare", unit=STEP_UNIT,
+                   enabled=not quiet,
+                   initial=sum(steps[j[1]] for j in jobs if j[5] is not None))
+
+    def say(msg: str) -> None:
+        if not quiet:
+            bar.write(f"compare: {msg}")
+
+    try:
+        for entry, kind, ctrl, key, path, data in jobs:
+            label = entry["label"]
             if data is None:
                 say(f"{kind} scenario, {label} ...")
+                bar.describe(f"{kind} scenario, {label}")
+                ccfg = entry_config(cfg, entry)
                 if kind == "paper":
                     data = run_paper(ccfg, ctrl, spec)
                 else:
                     scen = batch_scenarios(cfg, spec) if scen is None else scen
                     data = run_batch(ccfg, ctrl, spec, scen)
                 write_npz(path, {**data, "key": np.asarray(key)})
+                bar.update(steps[kind])
             else:
                 say(f"{kind} scenario, {label}: reusing {path}")
             found[kind][label] = data
-            bar.update(1)
     finally:
         bar.close()
     docs = describe_controllers()

@@ -96,7 +96,7 @@ def falsify(spec: Mapping[str, Any], out: str | os.PathLike, *, fresh: bool = Fa
     A folder of the same spec resumes: each search replays its cached calls and goes on, so
     that a run killed at any instant ends with the same worst cases. ``fresh`` starts over.
     """
-    from tqdm.auto import tqdm
+    from .._progress import Progress
 
     check_precision_enabled(spec["precision"])
     out_dir = pathlib.Path(out)
@@ -105,8 +105,7 @@ def falsify(spec: Mapping[str, Any], out: str | os.PathLike, *, fresh: bool = Fa
     base = base_config(spec)
     props = [Property(**p) for p in spec["properties"]]
     n_runs = len(spec["controllers"]) * len(props) * len(spec["methods"]) * len(spec["seeds"])
-    bar = tqdm(total=n_runs * spec["budget"], unit="rollout", unit_scale=True, desc="falsify",
-               disable=quiet, file=sys.stderr, dynamic_ncols=True)
+    bar = Progress(n_runs * spec["budget"], unit="rollout", desc="falsify", enabled=not quiet)
     calibration_path = out_dir / "calibration.json"
     calibration = read_json_cache(calibration_path) or {}
     runs: dict[tuple[str, str], list[MethodRun]] = {}
@@ -161,7 +160,8 @@ def _gradient_cost(spec: Mapping[str, Any], obj: Objective, space: DisturbanceSp
     if spec["gradient_cost"] != "auto":
         return float(spec["gradient_cost"])
     if key not in calibration:
-        bar.set_postfix_str(f"compiling and timing the gradient of {key}")
+        bar.compiling()
+        bar.describe(f"compiling and timing the gradient of {key}")
         z = space.project(space.sample(np.random.default_rng(0), spec["batch"]))
         calibration[key] = float(obj.gradient_cost(z))
         write_json_cache(path, calibration)
@@ -172,7 +172,8 @@ def _search(spec: Mapping[str, Any], obj: Objective, space: DisturbanceSpace, me
             seed: int, cost: float, path: pathlib.Path, bar: Any) -> MethodRun:
     ev = Evaluator(obj, path, cost if method == "gradient" else 1.0, spec["budget"])
     n, grad = batch_shape(method, spec["batch"], spec["budget"], ev.gradient_cost)
-    bar.set_postfix_str(f"compiling {method}")
+    bar.compiling()
+    bar.describe(f"{method}")
     compile_s = obj.warm_up(n, grad)
     done = [0.0]
 
@@ -181,7 +182,7 @@ def _search(spec: Mapping[str, Any], obj: Objective, space: DisturbanceSpace, me
         done[0] = ev.rollouts
 
     ev.on_call = advance
-    bar.set_postfix_str(f"{path.stem.replace('__', ' ')}")
+    bar.describe(f"{path.stem.replace('__', ' ')}")
     run_method(method, ev, space, seed, spec["batch"], spec["options"][method])
     bar.update(spec["budget"] - done[0])  # what the last, unaffordable call left unspent
     r = ev.record

@@ -87,13 +87,22 @@ CASE_LABELS: dict[str, str] = {
 }
 
 
-def run_cases(settings: ReproduceSettings, progress: Progress | None = None) -> list[Case]:
-    """Simulate every case of the reproduction (see :data:`PAPER_CASES`)."""
+def case_count(settings: ReproduceSettings) -> int:
+    """How many cases :func:`run_cases` simulates."""
+    return len(case_configs(settings)) + (len(baseline_names()) if settings.compare else 0)
+
+
+def run_cases(settings: ReproduceSettings, progress: Progress | None = None,
+              on_case: Callable[[Case], None] | None = None) -> list[Case]:
+    """Simulate every case of the reproduction (see :data:`PAPER_CASES`); ``progress``
+    hears what starts, ``on_case`` each case once simulated."""
     say = progress or (lambda msg: None)
+    done = on_case or (lambda case: None)
     cases = []
     for name, cfg in case_configs(settings).items():
         say(f"simulating '{name}' ({CASE_LABELS[name]})")
         cases.append(Case(name, CASE_LABELS[name], cfg, simulate_case(settings, cfg)))
+        done(cases[-1])
     if settings.compare:
         cfg = base_config(settings)
         docs = describe_controllers()
@@ -102,6 +111,7 @@ def run_cases(settings: ReproduceSettings, progress: Progress | None = None) -> 
             ctrl = get_controller(name, cfg)
             label = f"baseline {name}" + (f" ({docs[name]})" if docs.get(name) else "")
             cases.append(Case(name, label, cfg, simulate_case(settings, cfg, ctrl), name))
+            done(cases[-1])
     return cases
 
 

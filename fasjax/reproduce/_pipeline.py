@@ -10,7 +10,7 @@ import shlex
 import sys
 import tempfile
 import time
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator
 from typing import Any
 
 from .._folder import ResultsFolder
@@ -21,8 +21,10 @@ from .._io import (
     gains_to_document,
     load_gains,
 )
+from .._progress import STEP_UNIT, Progress
+from .._simulate import steps_for
 from ..errors import ResultsFolderError
-from ._cases import run_cases
+from ._cases import case_count, run_cases
 from ._figures import figure_arrays, make_figures, save_figures
 from ._report import build_summary, render_report
 from ._schema import schema_text
@@ -102,13 +104,28 @@ class Stages:
         return self.timing
 
 
-def _tqdm(quiet: bool) -> Callable[[Iterable], Iterable]:
-    def wrap(it: Iterable) -> Iterable:
-        if quiet:
-            return it
-        from tqdm.auto import tqdm
+def _sensitivity_progress(settings: ReproduceSettings, cache: pathlib.Path,
+                          quiet: bool) -> Callable[[Iterable], Iterable]:
+    """A wrapper of the sensitivity runs that shows their trajectory-steps on a bar (runs
+    found in the cache counted as done)."""
+    from ._sensitivity import _fingerprint, _key, load_cache, start_states
+    from ._settings import base_config
 
-        return tqdm(it, desc="sensitivity runs", unit="run", file=sys.stderr, leave=False)
+    def wrap(plan: Iterable) -> Iterator:
+        runs = list(plan)
+        per_run = len(start_states(settings, base_config(settings))[0]) * \
+            steps_for(settings.sens_t_final, settings.dt)
+        done = load_cache(cache, _fingerprint(settings)) if cache.exists() else {}
+        cached = [_key(r) in done for r in runs]
+        bar = Progress(len(runs) * per_run, initial=sum(cached) * per_run,
+                       desc="sensitivity", unit=STEP_UNIT, enabled=not quiet)
+        try:
+            for run, was in zip(runs, cached, strict=True):
+                yield run
+                if not was:
+                    bar.update(per_run)
+        finally:
+            bar.close()
     return wrap
 
 
@@ -127,7 +144,11 @@ def reproduce(settings: ReproduceSettings, out: str | os.PathLike, *,
     path = check_writable(out)
     stages = Stages(4 if settings.sensitivity else 3, quiet)
     stages("simulating Section 5 with and without the compensator")
-    cases = run_cases(settings, stages.say)
+    per_case = steps_for(settings.t_final, settings.dt)
+    with Progress(case_count(settings) * per_case, desc="cases", unit=STEP_UNIT,
+                  enabled=not quiet) as bar:
+        cases = run_cases(settings, lambda m: bar.write(f"fasjax reproduce: {m}")
+                          if not quiet else None, lambda case: bar.update(per_case))
     stages("drawing the figures")
     figures = make_figures(cases)
     files = save_figures(figures, path, settings.dpi)
@@ -137,7 +158,7 @@ def reproduce(settings: ReproduceSettings, out: str | os.PathLike, *,
     if settings.sensitivity:
         stages("sensitivity table")
         cache = path / "sensitivity.json"
-        sens = run_sensitivity(settings, cache, _tqdm(quiet))
+        sens = run_sensitivity(settings, cache, _sensitivity_progress(settings, cache, quiet))
         files.append("sensitivity.json")
     stages("writing summary.json and report.md")
     files += ["summary.json", "summary.schema.json", "report.md"]

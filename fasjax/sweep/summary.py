@@ -58,12 +58,60 @@ def _fmt(v: Any, pct: bool = False) -> str:
     return f"{100 * v:.2f} %" if pct else f"{v:.4g}"
 
 
+def _best(doc: dict[str, Any], metric: str, stat: str) -> tuple[str, float] | None:
+    """The controller with the lowest ``stat`` of ``metric`` and that value."""
+    vals = [(lab, c["metrics"][metric][stat]) for lab, c in doc["controllers"].items()
+            if c["metrics"].get(metric, {}).get(stat) is not None]
+    return min(vals, key=lambda kv: kv[1]) if vals else None
+
+
+def findings_markdown(doc: dict[str, Any]) -> list[str]:
+    """The report's opening: which controller tracks best, how often each failed or broke
+    the input bound, whether Theorem 1's bound held, and the grid's worst cell."""
+    out = ["## Findings", ""]
+    for metric, what in (("max_abs_ex", "max |x − x*|"), ("max_abs_ez", "max |z − z*|")):
+        best = _best(doc, metric, "p95")
+        if best is not None:
+            others = "; ".join(f"{lab} {_fmt(c['metrics'][metric]['p95'])} m"
+                               for lab, c in doc["controllers"].items() if lab != best[0])
+            out.append(f"- Lowest 95th percentile of {what}: **{best[0]}**, {_fmt(best[1])} m"
+                       + (f" (against {others})" if others else "") + ".")
+    for lab, c in doc["controllers"].items():
+        t = c["theorem1"]
+        inside = t["inside_bound_fraction"]
+        out.append(f"- `{lab}`: {_fmt(c['failure_rate'], True)} of the trajectories failed "
+                   f"({c['failed']} of {c['trajectories']}), "
+                   f"{_fmt(c['input_bound_violation_rate'], True)} of the others exceeded the "
+                   "input bound; " + (
+                       f"Theorem 1's bound held on {_fmt(inside, True)} of the "
+                       f"{t['assumption2_satisfied']} trajectories that satisfied Assumption 2"
+                       if inside is not None else
+                       "no trajectory satisfied Assumption 2, so Theorem 1 was not checked")
+                   + ".")
+    if "grid" in doc:
+        axes = doc["grid"]["axes"]
+        for lab in doc["controllers"]:
+            cells = [c for c in doc["grid"]["cells"]
+                     if c["controllers"][lab]["max_abs_ex_p95"] is not None]
+            if not cells:
+                continue
+            worst = max(cells, key=lambda c: (c["controllers"][lab]["failure_rate"] or 0.0,
+                                              c["controllers"][lab]["max_abs_ex_p95"]))
+            where = ", ".join(f"{a} = {worst['values'][a]:g}" for a in axes)
+            w = worst["controllers"][lab]
+            out.append(f"- Hardest grid cell for `{lab}`: {where} (failure rate "
+                       f"{_fmt(w['failure_rate'], True)}, 95th percentile of max |x − x*| "
+                       f"{_fmt(w['max_abs_ex_p95'])} m).")
+    return out + [""]
+
+
 def report_markdown(spec: SweepSpec, doc: dict[str, Any], figures: list[str]) -> str:
-    """report.md: the headline tables, the Theorem 1 check, grid tables, figure links."""
+    """report.md: the findings, the headline tables, the Theorem 1 check, grid tables,
+    figure links."""
     lines = [f"# Sweep report: {spec.name}", "",
              f"{doc['scenarios']} scenarios ({doc['cells']} cell(s) x {spec.samples}), horizon "
              f"{spec.horizon:g} s, dt {spec.dt:g} s, {spec.precision}, seed {spec.seed}; "
-             f"spec hash `{spec.hash[:16]}`.", "",
+             f"spec hash `{spec.hash[:16]}`.", "", *findings_markdown(doc), "## Details", "",
              "Failed trajectories are excluded from the statistics and counted in the "
              "failure rate. Input-bound violations are counted among the trajectories that "
              "did not fail.", "",
