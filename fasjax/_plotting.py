@@ -24,7 +24,7 @@ LEGEND_LABEL_MAX = 40
 
 
 def new_figure(rows: int = 1, cols: int = 1, *, figsize: tuple[float, float],
-               layout: str | None = "constrained", **subplots: Any) -> tuple[Any, np.ndarray]:
+               layout: Any = "constrained", **subplots: Any) -> tuple[Any, np.ndarray]:
     """A Figure on an Agg canvas (constrained layout unless ``layout`` says otherwise) and
     its ``rows x cols`` axes (a 2-D array); ``subplots`` go to :meth:`Figure.subplots`
     (``sharex``, ``gridspec_kw``...)."""

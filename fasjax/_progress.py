@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import sys
 import threading
+import time
 from typing import Any
 
 #: the bar's look while XLA compiles: no rate, no estimate
@@ -54,7 +55,7 @@ class Progress:
 
     def _restart_clock(self) -> None:
         bar = self.bar
-        now = bar._time()
+        now = getattr(bar, "_time", time.time)()
         bar.start_t = bar.last_print_t = now
         bar.initial = bar.last_print_n = bar.n
         bar.bar_format = None

@@ -7,7 +7,8 @@
   drawn path, so that a legend over a long straight line counts as covering it);
 * every panel (insets included) and every colour bar has an axis label with a unit in
   parentheses or brackets, on each axis, or shares the axis with a panel whose label has one;
-* the figure has a title (its suptitle or a panel's title);
+* the figure has a title (its suptitle or a panel's title), and no title, axis label or
+  legend entry runs off the canvas;
 * the images and colour-mapped collections of the figure's panels share one colour scale
   (the same norm limits and colour map), so that a colour means one value across panels.
 """
@@ -181,6 +182,25 @@ def colour_scales(fig: Any) -> set[tuple]:
     return scales
 
 
+def texts_outside(fig: Any) -> list[str]:
+    """The titles, axis labels and legend entries that do not lie wholly on the canvas."""
+    renderer = fig.canvas.get_renderer()
+    box = fig.bbox
+    texts = [fig._suptitle] if fig._suptitle is not None else []
+    for ax in _all_axes(fig):
+        texts += [ax.title, ax._left_title, ax._right_title, ax.xaxis.label, ax.yaxis.label]
+    for leg in _legends(fig):
+        texts += list(leg.get_texts())
+    out = []
+    for t in texts:
+        if not t.get_visible() or not t.get_text().strip():
+            continue
+        e = t.get_window_extent(renderer)
+        if e.x0 < box.x0 - 1 or e.x1 > box.x1 + 1 or e.y0 < box.y0 - 1 or e.y1 > box.y1 + 1:
+            out.append(t.get_text()[:60])
+    return out
+
+
 def check_figure(fig: Any, name: str, *, max_covered: float = 0.01) -> None:
     """Assert every property of the module docstring for the figure ``name``."""
     fig.canvas.draw()
@@ -189,6 +209,7 @@ def check_figure(fig: Any, name: str, *, max_covered: float = 0.01) -> None:
         if frac > max_covered:
             problems.append(f"{what} covers {100 * frac:.1f} % of its data")
     problems += [f"{b} has no unit" for b in unlabelled_axes(fig)]
+    problems += [f"text {t!r} runs off the figure" for t in texts_outside(fig)]
     titles = [fig.get_suptitle()] + [ax.get_title(loc) for ax in fig.axes
                                      for loc in ("center", "left")]
     if not any(t.strip() for t in titles):

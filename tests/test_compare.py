@@ -62,9 +62,7 @@ def test_compare_figures_and_summary_pass_the_checks_and_quiet_is_silent(tmp_pat
     from fasjax.compare._report import make_figures
 
     out = tmp_path / "cmp"
-    assert main(["compare", "--out", str(out), "--controllers", "fas,fas_nominal,eso_fas",
-                 "--t-final", "0.4", "--dt", "0.002", "--batch", "3", "--batch-t-final", "0.4",
-                 "--seed", "1", "--quiet"]) == 0
+    assert main(["compare", "--out", str(out), *ARGS, "--quiet"]) == 0
     assert capsys.readouterr().err == ""  # --quiet: no bar, no messages
     summary = check_summary(out / "summary.json", "compare_summary")
     assert summary["format"] == "fasjax-compare-summary/1"

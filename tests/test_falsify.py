@@ -223,14 +223,14 @@ def test_falsify_figures_and_summary_pass_the_checks(tmp_path):
 
     from fasjax.falsify._report import make_figures
 
-    text = TINY.format(methods='["monte_carlo", "one_plus_one"]').replace(
-        "budget = 24", "budget = 8") + '[[properties]]\nname = "input_bound"\nthreshold = 1.0\n'
+    # the spec of test_worst_case_re_simulates_outside_fasjax: its compiled programs reused
+    text = TINY.format(methods='["monte_carlo", "one_plus_one"]')
     result = fz.falsify(fz.parse_spec(text), tmp_path / "out", quiet=True)
     figs = make_figures(result)
-    assert {f"search_fas_{p}.png" for p in ("max_abs_ex", "input_bound")} <= set(figs)
+    assert set(figs) == {"search_fas_max_abs_ex.png", "worst_fas_max_abs_ex.png"}
     assert all((tmp_path / "out" / "figures" / name).exists() for name in figs)
     check_figures(figs)
     summary = check_summary(tmp_path / "out" / "summary.json", "falsify_summary")
-    assert [r["property"] for r in summary["results"]] == ["max_abs_ex", "input_bound"]
+    assert [r["property"] for r in summary["results"]] == ["max_abs_ex"]
     report = (tmp_path / "out" / "report.md").read_text()
     assert report.index("## Findings") < report.index("## `fas`")

@@ -298,16 +298,14 @@ def test_unwritable_output_folder(tmp_path, capsys):
 
 
 # ---- figures and reports a reviewer would accept ------------------------------------------
-def test_every_figure_passes_the_reviewers_checks_with_many_cases(tmp_path):
-    """Baselines and tuned gains beside the paper's two cases: legends off the data, units
-    on every axis, titles; the lines drawn are still the simulated signals."""
+def test_every_figure_passes_the_reviewers_checks_with_many_cases(run_dir):
+    """Baselines and tuned gains beside the paper's two cases (the cases of ``run_dir``,
+    whose compiled programs this reuses): legends off the data, units on every axis,
+    titles; the lines drawn are still the simulated signals."""
     from _figures import check_figures
 
-    gains = tmp_path / "tuned.json"
-    fj.save_gains(gains, x_poles=(-2.0, -3.0, -4.0, -5.0), z_poles=(-2.0, -3.0), epsilon=1e-4,
-                  mu=1.0, method="test")
-    settings = ReproduceSettings(t_final=0.5, save_every=1, sensitivity=False, compare=True,
-                                 gains_file=str(gains))
+    settings = ReproduceSettings(t_final=T, save_every=EVERY, sensitivity=False, compare=True,
+                                 gains_file=str(run_dir.parent / "tuned.json"))
     cases = run_cases(settings)
     assert len(cases) >= 4
     figs = make_figures(cases)

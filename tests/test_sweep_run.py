@@ -314,6 +314,8 @@ worst = 1
 controllers = ["fas", "fas_nominal"]
 [families.initial_state]
 scale = [0.05, 0.05, 0.05, 0.0, 0.0, 0.0]
+[families.sinusoid]
+phase = [0.0, 6.283185307179586]
 [grid]
 "sinusoid.amplitude" = [0.0, 0.5]
 "sinusoid.frequency" = [1.0, 4.0]

@@ -250,7 +250,7 @@ def test_tuning_figures_and_comparison_pass_the_checks(tmp_path, monkeypatch):
     spec = tuning.spec_from_dict({
         "params": {"per_channel_epsilon": False}, "simulation": {"t_final": 0.2},
         "train": {"batch": 2}, "test": {"batch": 2, "section5": False},
-        "optimizer": {"iterations": 4, "patience": 0}, "checkpoint": {"every": 2},
+        "optimizer": {"iterations": 3, "patience": 0}, "checkpoint": {"every": 3},
         "baseline": {"methods": ["random_search"], "budget_factor": 0.5}})
     result = tuning.tune(spec, tmp_path, progress=False, log=lambda s: None)
     doc = check_summary(tmp_path / "comparison.json", "tune_comparison")

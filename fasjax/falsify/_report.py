@@ -213,7 +213,7 @@ def search_figure(runs: Sequence[MethodRun], title: str) -> Any:
                 ax.step(np.asarray(x)[ok], best[ok], where="post", color=style["color"],
                         lw=1.8 if k == 0 else 0.8, alpha=1.0 if k == 0 else 0.5,
                         label=style["label"] if k == 0 else None)
-    for ax, xl in zip(axes, ("rollouts (a gradient counted at its measured cost)",
+    for ax, xl in zip(axes, ("rollouts (count; a gradient at its measured cost)",
                              "wall time (s, compilation excluded)"), strict=True):
         ax.set_xscale("log")
         ax.set_xlabel(xl)

@@ -246,7 +246,7 @@ def fig5_thrusts(cases: Sequence[Case]) -> Any:
     axes[2].axvspan(0.5 * t_end, t_end, color="0.92", zorder=0,
                     label=f"second half: |Δf| ≤ {1e3 * tail:.3g} mN with the compensator")
     axes[2].axhline(0.0, color="k", lw=0.6)
-    axes[2].set_title("paper: Δf “quickly stabilizes to zero”; measured with the compensator: "
+    axes[2].set_title("paper: Δf “quickly stabilizes to zero”; measured with the compensator:\n"
                       f"max |Δf| {1e3 * first:.3g} mN over the first quarter, "
                       f"{1e3 * tail:.3g} mN over the second half "
                       f"({'holds' if delta_f_settles(robust) else 'does not hold'})",
@@ -267,7 +267,8 @@ def fig_lyapunov(cases: Sequence[Case]) -> Any:
     below); each panel's bounds and line styles in a legend beside it."""
     fig, axes = new_figure(2, 2, figsize=(14.0, 8.6), sharex=True)
     robust = next((c for c in cases if c.name == "robust"), cases[0])
-    eps, mu = robust.cfg.epsilon, robust.cfg.mu
+    mu = robust.cfg.mu
+    eps_of = {"V_z": robust.cfg.epsilon_z, "V_x": robust.cfg.epsilon_x}  # per channel
     rho1, rho2 = robust.cfg.rho
     floor = 1e-14
     for i, c in enumerate(cases):
@@ -281,6 +282,7 @@ def fig_lyapunov(cases: Sequence[Case]) -> Any:
                             **dict(st, ls=":"))
     t = robust.result.time
     for ax, name in ((axes[0, 0], "V_z"), (axes[0, 1], "V_x")):
+        eps = eps_of[name]
         env = np.asarray(theorem1_envelope(robust.result[name][0], t, mu, eps))
         ax.semilogy(t, np.maximum(env, floor), color="k", lw=1.0,
                     label="Theorem 1 envelope, eq. (34)")
@@ -289,9 +291,10 @@ def fig_lyapunov(cases: Sequence[Case]) -> Any:
                    label="ε/(2μ) (bound as printed)")
         ax.set_ylabel(f"{name} = ½ eᵀPe (1)")
         ax.set_ylim(bottom=1e-3 * eps / mu)
-    axes[0, 0].set_title(f"z-channel Lyapunov function (μ = {mu:g} 1/s, ε = {eps:g})",
-                         fontsize="medium")
-    axes[0, 1].set_title("x-channel Lyapunov function (true derivatives)", fontsize="medium")
+    axes[0, 0].set_title(f"z-channel Lyapunov function (μ = {mu:g} 1/s, ε = "
+                         f"{eps_of['V_z']:g})", fontsize="medium")
+    axes[0, 1].set_title(f"x-channel Lyapunov function (true derivatives, ε = "
+                         f"{eps_of['V_x']:g})", fontsize="medium")
     axes[1, 0].plot([], [], color="k", ls="-", label="|φ_x|: true lumped (what the loop sees)")
     axes[1, 0].plot([], [], color="k", ls=":", label="|ψ_x|: Assumption 2's term")
     axes[1, 0].axhline(rho1, color="k", ls="--", lw=1.0, label=f"ρ1 = {rho1:g}")

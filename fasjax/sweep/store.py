@@ -5,7 +5,10 @@ Layout of ``DIR``::
     spec.toml                the spec as written (when it came from a file)
     spec.json                the normalised spec and its SHA-256 (identifies the results)
     chunks/chunk-NNNNNN.npz  per-trajectory metrics of every controller, and the draws
+    chunks/blocks/*.npz      blocks of unfinished chunks computed apart (local workers
+                             sharing a sweep of fewer chunks than workers), until assembled
     runs/process-P-of-N.json what each process computed, on which devices, how fast
+    runs/progress-worker-I.json  the trajectory-steps local worker I has computed
     summary.json, report.md, figures/   written once every chunk is there
 
 Every file is written atomically (temporary name, fsync, rename), so a kill at any instant
