@@ -58,7 +58,7 @@ section5_t_final = 1.0
 iterations = 16
 patience = 0
 [baseline]
-methods = ["cma_es", "one_plus_one"]
+methods = ["random_search", "cma"]
 budget_factor = 0.5
 """
 
@@ -100,7 +100,7 @@ RUNS: dict[str, tuple[str, str | None, list[str]]] = {
                 ["--out", "{out}", "--t-final", "10", "--batch", "16", "--batch-t-final",
                  "5"]),
     "tune": ("`fasjax tune` of a tiny problem (16 iterations, 1 s rollouts, batch 4) against "
-             "CMA-ES and a (1+1)-ES", TUNE_SPEC, ["{spec}", "--out", "{out}"]),
+             "random search and CMA-ES", TUNE_SPEC, ["{spec}", "--out", "{out}"]),
     "falsify": ("`fasjax falsify` of two properties of the paper's controller (2 s, 48 "
                 "rollouts per search, the four methods)", FALSIFY_SPEC,
                 ["{spec}", "--out", "{out}"]),
