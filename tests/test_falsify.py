@@ -254,3 +254,22 @@ def test_screened_ascent_starts_from_the_best_monte_carlo_points():
     first_ascent = next(z for z, g in ev.calls if g)
     np.testing.assert_array_equal(first_ascent, best)
     assert ev.rollouts <= ev.budget
+
+
+def test_falsify_figures_and_summary_pass_the_checks(tmp_path):
+    from _figures import check_figures
+    from _outputs import check_summary
+
+    from fasjax.falsify._report import make_figures
+
+    # the spec of test_worst_case_re_simulates_outside_fasjax: its compiled programs reused
+    text = TINY.format(methods='["monte_carlo", "one_plus_one"]')
+    result = fz.falsify(fz.parse_spec(text), tmp_path / "out", quiet=True)
+    figs = make_figures(result)
+    assert set(figs) == {"search_fas_max_abs_ex.png", "worst_fas_max_abs_ex.png"}
+    assert all((tmp_path / "out" / "figures" / name).exists() for name in figs)
+    check_figures(figs)
+    summary = check_summary(tmp_path / "out" / "summary.json", "falsify_summary")
+    assert [r["property"] for r in summary["results"]] == ["max_abs_ex"]
+    report = (tmp_path / "out" / "report.md").read_text()
+    assert report.index("## Findings") < report.index("## `fas`")
