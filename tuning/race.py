@@ -3,11 +3,14 @@ and clock, seed after seed.
 
 Every method minimises the same training objective: the loss terms plus the input bound's
 quadratic penalty (the augmented Lagrangian with every multiplier 0; the gradient tuner adds
-its multipliers on top, and its iterates are scored by that same merit). Each derivative-free
-method gets the rollouts the gradient run spent (``[baseline] budget_factor`` times: a
-gradient counted at its measured cost in rollouts, each line-search trial as one rollout of
-the batch). For each seed the training batch is drawn anew (``[train] seed`` + 101 k) and the
-derivative-free methods' random streams too; the held-out test batch is the same for all.
+its multipliers on top, and its iterates are scored by that same merit: its entry in the race
+is its iterate of least merit, which may exceed the input bound as the derivative-free methods'
+points may, while the tuner's own result is its best iterate that keeps the bound). Each
+derivative-free method gets the rollouts the gradient run spent (``[baseline] budget_factor``
+times: a gradient counted at its measured cost in rollouts, each line-search trial as one
+rollout of the batch). For each seed the training batch is drawn anew (``[train] seed`` + 101
+k) and the derivative-free methods' random streams too; the held-out test batch is the same for
+all.
 
 :func:`reach` gives the rollouts and seconds a method needed to come within 1 % of the best
 merit any method reached on that seed.
@@ -102,9 +105,15 @@ def run_seed(spec: Spec, k: int, out: pathlib.Path, *, problem: Problem | None =
     h = state.history
     merit = [o + p for o, p in zip(h.get("term_objective", h["loss"]),
                                    h.get("term_penalty", [0.0] * len(h["loss"])), strict=True)]
-    best = state.best_theta if state.best_theta is not None else state.theta
+    # the race scores the iterate of least merit, as it does each derivative-free method's
+    # best point (the tuner's own choice, the best iterate that keeps the input bound on the
+    # training batch, is ``state.best_theta``: ``tuned_gains.json``)
+    i_best = int(np.argmin(merit))
+    cols = [f"theta_{n}" for n in problem.pmap.names]
+    best = (np.array([h[c][i_best] for c in cols], np.float64) if all(c in h for c in cols)
+            else state.best_theta if state.best_theta is not None else state.theta)
     runs = {"gradient": MethodRun("gradient", k, problem.pmap.values(best), best,
-                                  min(merit), list(h["rollouts"]),
+                                  merit[i_best], list(h["rollouts"]),
                                   list(np.cumsum(h["seconds"])), _running_min(merit))}
     if baselines:
         n_evals = max(1, math.ceil(s.baseline.budget_factor * state.calls / problem.batch))

@@ -140,6 +140,10 @@ def tune(spec: Spec, out_dir: str | pathlib.Path, *, progress: bool = True,
         t2 = time.perf_counter()
         sets = compare.paper_gain_sets(spec.design.mu)
         sets[race.method_label(spec, "gradient")] = values
+        raced = runs_by_seed[0].get("gradient")
+        if raced is not None and not np.array_equal(raced.theta, best):
+            # the race's entry: the iterate of least merit (it may exceed the input bound)
+            sets[_least_merit_label(spec)] = raced.values
         for m, info in found.items():
             sets[race.method_label(spec, m)] = info["values"]
         if robust_info is not None:
@@ -168,13 +172,22 @@ def tune(spec: Spec, out_dir: str | pathlib.Path, *, progress: bool = True,
                       race=race_summary)
 
 
+def _least_merit_label(spec: Spec) -> str:
+    """The test table's row of the gradient tuner's race entry, where it differs from the
+    tuned gains (the best iterate that keeps the input bound)."""
+    return f"{race.method_label(spec, 'gradient')}, least merit"
+
+
 def _spread_over_seeds(problem: Problem, spec: Spec, runs_by_seed: list[dict],
                        test: dict[str, dict[str, Any]]) -> None:
     """The held-out loss of every seed's result, per method: median, min, max."""
     for m in runs_by_seed[0]:
         losses = [compare.evaluate_test(problem, r[m].values, spec.test.seed,
                                         spec.test.batch)["loss"] for r in runs_by_seed]
-        row = test[race.method_label(spec, m)]
+        label = race.method_label(spec, m)
+        if m == "gradient" and _least_merit_label(spec) in test:
+            label = _least_merit_label(spec)
+        row = test[label]
         row.update(loss_median=float(np.median(losses)), loss_min=float(np.min(losses)),
                    loss_max=float(np.max(losses)), seeds=len(losses))
 
