@@ -49,6 +49,46 @@ def _median(values: list[float]) -> float:
     return float(np.median(finite)) if len(finite) == len(values) and finite else math.nan
 
 
+def _value(v: float) -> str:
+    """A best value, or a dash where a method had no complete evaluation within the budget
+    (a gradient step of the whole batch costs more than 10^2 rollouts)."""
+    return f"{v:.4g}" if math.isfinite(v) else "-"
+
+
+def report_verdicts(rows: dict, budgets: tuple[int, ...]) -> dict:
+    """Print the targets' verdicts and return them. A method that did not reach 95 % of the
+    best on every seed needs more than the whole budget there: its ratio to the gradient's
+    rollouts (and seconds) is then a lower bound, written "> r"."""
+    g = rows.get("gradient")
+    verdicts: dict = {}
+    if g is None:
+        return verdicts
+    budget = budgets[-1]
+    for other, need in (("monte_carlo", TARGET_MC), ("cma_es", TARGET_CMA)):
+        if other not in rows:
+            continue
+        o = rows[other]
+        censored = o["reached"] < o["seeds"]
+        roll = (budget if censored else o["rollouts_to_reach"]) / g["rollouts_to_reach"]
+        secs = (o["seconds"] if censored else o["seconds_to_reach"]) / g["seconds_to_reach"]
+        mark = "> " if censored else ""
+        verdicts[other] = {"rollout_ratio": f"{mark}{roll:.3g}", "time_ratio":
+                           f"{mark}{secs:.3g}", "target": need,
+                           "met": bool(roll >= need and secs > 1) if not censored or
+                           roll >= need else None}
+        print(f"{other}: needs {mark}{roll:.3g}x the gradient's rollouts (target >= {need:g}: "
+              f"{'met' if roll >= need else 'missed' if not censored else 'not decided'}) "
+              f"and {mark}{secs:.3g}x its wall time (target > 1: "
+              f"{'met' if secs > 1 else 'missed' if not censored else 'not decided'})")
+    if "monte_carlo" in rows:
+        vr = g["best_at"][budget] / rows["monte_carlo"]["best_at"][budget]
+        verdicts["value_vs_mc"] = {"ratio": vr, "target": TARGET_VALUE,
+                                   "met": bool(vr >= TARGET_VALUE)}
+        print(f"at {budget:g} rollouts the gradient's worst case is {vr:.3g}x Monte Carlo's "
+              f"(target >= {TARGET_VALUE:g}: {'met' if vr >= TARGET_VALUE else 'missed'})")
+    return verdicts
+
+
 def gradient_costs(spec: dict, prop: fz.Property) -> dict[str, float]:
     """What a gradient of a batch costs in forward rollouts, reverse and forward mode."""
     from fasjax.controllers import entry_config, get_controller
@@ -72,7 +112,23 @@ def main() -> None:
     ap.add_argument("--json", default=str(ROOT / "benchmarks" / "results" / "falsify.json"))
     ap.add_argument("--screen", type=float, default=None,
                     help="the gradient search's [options.gradient] screen (default: the spec's)")
+    ap.add_argument("--horizon", type=float, default=None,
+                    help="s; a shorter horizon than the spec's, its property's t_start scaled "
+                         "in proportion (default: the spec's)")
+    ap.add_argument("--dt", type=float, default=None, help="s (default: the spec's)")
+    ap.add_argument("--report", metavar="JSON",
+                    help="print the verdicts of a results file this script wrote (and store "
+                         "them in it) instead of running")
     args = ap.parse_args()
+    if args.report:
+        path = pathlib.Path(args.report)
+        data = json.loads(path.read_text())
+        budgets_done = tuple(int(b) for b in next(iter(data["methods"].values()))["best_at"])
+        for r in data["methods"].values():
+            r["best_at"] = {int(b): float(v) for b, v in r["best_at"].items()}
+        data["verdicts"] = report_verdicts(data["methods"], budgets_done)
+        path.write_text(json.dumps(data, indent=2, default=str) + "\n")
+        return
     budgets = (100, 1000) if args.quick else BUDGETS
     overrides = {"seeds": list(range(1 if args.quick else args.seeds)),
                  "budget": budgets[-1]}
@@ -81,6 +137,13 @@ def main() -> None:
         spec = dict(spec, horizon=4.0)
         spec["properties"] = [dict(spec["properties"][0], t_start=2.0)]
     spec["properties"] = spec["properties"][:1]
+    if args.horizon is not None:
+        scale = args.horizon / spec["horizon"]
+        spec = dict(spec, horizon=args.horizon)
+        spec["properties"] = [dict(spec["properties"][0],
+                                   t_start=spec["properties"][0]["t_start"] * scale)]
+    if args.dt is not None:
+        spec = dict(spec, dt=args.dt)
     if args.screen is not None:
         spec["options"] = dict(spec["options"], gradient=dict(spec["options"]["gradient"],
                                                               screen=args.screen))
@@ -120,32 +183,21 @@ def main() -> None:
     print(head)
     print("|---" * (len(budgets) + 4) + "|")
     for m, r in rows.items():
-        print(f"| {m} | " + " | ".join(f"{r['best_at'][b]:.4g}" for b in budgets) +
+        print(f"| {m} | " + " | ".join(_value(r["best_at"][b]) for b in budgets) +
               f" | {r['rollouts_to_reach']:.4g} ({r['reached']}/{r['seeds']}) | "
               f"{r['seconds_to_reach']:.3g} | {r['seconds']:.3g} |")
-    g = rows.get("gradient")
-    verdicts = {}
-    if g is not None:
-        for other, need in (("monte_carlo", TARGET_MC), ("cma_es", TARGET_CMA)):
-            if other in rows:
-                ratio = rows[other]["rollouts_to_reach"] / g["rollouts_to_reach"]
-                tratio = rows[other]["seconds_to_reach"] / g["seconds_to_reach"]
-                verdicts[other] = {"rollout_ratio": ratio, "time_ratio": tratio,
-                                   "target": need}
-                print(f"{other}: needs {ratio:.3g}x the gradient's rollouts (target >= {need:g}: "
-                      f"{'met' if ratio >= need else 'missed'}) and {tratio:.3g}x its wall time "
-                      f"(target > 1: {'met' if tratio > 1 else 'missed'})")
-        if "monte_carlo" in rows:
-            b = budgets[-1]
-            vr = g["best_at"][b] / rows["monte_carlo"]["best_at"][b]
-            verdicts["value_vs_mc"] = {"ratio": vr, "target": TARGET_VALUE}
-            print(f"at {b:g} rollouts the gradient's worst case is {vr:.3g}x Monte Carlo's "
-                  f"(target >= {TARGET_VALUE:g}: {'met' if vr >= TARGET_VALUE else 'missed'})")
+    verdicts = report_verdicts(rows, budgets)
     print(f"\ntotal {time.perf_counter() - t0:.0f} s")
     out = pathlib.Path(args.json)
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps({"benchmark": "falsify", "spec": pathlib.Path(args.spec).name,
-                               "quick": args.quick, "machine": platform.machine(),
+    command = "python benchmarks/falsify.py" + "".join(
+        f" --{k} {v}" for k, v in (("seeds", args.seeds), ("horizon", args.horizon),
+                                   ("dt", args.dt), ("screen", args.screen))
+        if v is not None and not (k == "seeds" and v == 3)) + (" --quick" if args.quick else "")
+    out.write_text(json.dumps({"benchmark": "falsify", "command": command,
+                               "spec": pathlib.Path(args.spec).name,
+                               "quick": args.quick, "horizon": spec["horizon"], "dt": spec["dt"],
+                               "t_start": prop.t_start, "machine": platform.machine(),
                                "cores": os.cpu_count(), "gradient_cost": costs,
                                "best_value": best_all, "methods": rows, "verdicts": verdicts},
                               indent=2, default=str) + "\n")

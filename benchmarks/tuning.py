@@ -145,6 +145,14 @@ def race_problem(label: str, overrides: dict, seeds: int, quick: bool,
                       "seconds_to_reach": hit[1] if hit else math.inf,
                       "test_loss": test["loss"], "test_violation_rate": test["violation_rate"],
                       "test_failure_rate": test["failure_rate"]}
+        # the tuner's own result: its best iterate that keeps the bound on the training batch
+        kept_theta = state.best_theta if state.best_theta is not None else state.theta
+        test = compare.evaluate_test(problem, problem.pmap.values(kept_theta),
+                                     spec.test.seed, spec.test.batch)
+        row["adam_kept"] = {"train_loss": state.best_loss, "feasible": state.best_feasible,
+                            "test_loss": test["loss"],
+                            "test_violation_rate": test["violation_rate"],
+                            "test_failure_rate": test["failure_rate"]}
         per_seed.append(row)
         if k == 0:
             keep = {"problem": problem, "theta": state.best_theta}
@@ -167,8 +175,13 @@ def race_problem(label: str, overrides: dict, seeds: int, quick: bool,
             "rollouts_to_reach", "seconds_to_reach", "test_violation_rate",
             "test_failure_rate")}
         medians[m].update(reached=sum(r["reached"] for r in rows), seeds=len(rows))
+    kept_rows = [r["adam_kept"] for r in per_seed]
+    medians_kept = {key: float(np.median([r[key] for r in kept_rows])) for key in (
+        "train_loss", "test_loss", "test_violation_rate", "test_failure_rate")}
+    medians_kept["feasible"] = sum(bool(r["feasible"]) for r in kept_rows)
     print(f"   ({time.perf_counter() - t_label:.0f} s for the {label} race)")
-    return {"spec": spec, "medians": medians, "per_seed": per_seed, **keep}
+    return {"spec": spec, "medians": medians, "kept": medians_kept, "per_seed": per_seed,
+            **keep}
 
 
 def _reach_text(r: dict, key: str, fmt: str) -> str:
@@ -199,6 +212,15 @@ def race_report(label: str, result: dict, rows: list[dict]) -> None:
                      "value": f"{_reach_text(r, 'rollouts_to_reach', '.0f')} / "
                               f"{_reach_text(r, 'seconds_to_reach', '.1f')} s / "
                               f"{r['test_loss']:.4g}", "target": ""})
+    k = result["kept"]
+    print(f"   the tuner's result (tuned_gains.json: Adam's best iterate that keeps the input "
+          f"bound on the training batch, {k['feasible']}/{seeds} seeds feasible): training "
+          f"loss {k['train_loss']:.5g}, test loss {k['test_loss']:.5g}, test >bound "
+          f"{k['test_violation_rate']:.3f}, failed {k['test_failure_rate']:.3f}")
+    rows.append({"what": f"{label}: the tuner's result (bound kept on the training batch): "
+                         "held-out loss / share beyond the bound (medians)",
+                 "value": f"{k['test_loss']:.4g} / {k['test_violation_rate']:.3f}",
+                 "target": ""})
     grad = min(("adam", "lbfgs"), key=lambda m: (med[m]["seconds_to_reach"],
                                                   med[m]["merit"]))
     dfo = min(DFO, key=lambda m: (med[m]["seconds_to_reach"], med[m]["merit"]))
@@ -392,7 +414,8 @@ def main() -> None:
         "command": "PYTHONPATH=. python benchmarks/tuning.py" + (" --quick" if args.quick
                                                                  else ""),
         "rows": rows,
-        "race": _finite({label: {"medians": r["medians"], "per_seed": r["per_seed"]}
+        "race": _finite({label: {"medians": r["medians"], "kept": r["kept"],
+                                 "per_seed": r["per_seed"]}
                          for label, r in results.items()})}, indent=1, default=float) + "\n")
     print(f"\nwritten: {out}")
 
