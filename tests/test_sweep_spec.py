@@ -207,3 +207,30 @@ def test_left_over_temporaries_of_own_chunks_only_are_removed(tmp_path):
     theirs.write_bytes(b"partial")
     assert store.clean_temporaries(tmp_path, [0, 2]) == 1
     assert not mine.exists() and theirs.exists()
+
+
+def test_the_tuned_examples_embed_the_committed_gains_file():
+    """``sweep_tuned.toml`` and ``falsify_compare.toml`` run the design of
+    ``examples/gains/tuned_default.json`` (read here with ``json``, not fasjax), and that
+    design keeps Condition 1 (every F eigenvalue left of -mu/2) with Q_x, Q_z positive
+    definite."""
+    from fasjax import falsify as fz
+
+    raw = json.loads((ROOT / "examples" / "gains" / "tuned_default.json").read_text())
+    assert raw["format"] == "fasjax-gains/1"
+    sweep = load_spec(ROOT / "examples" / "sweep_tuned.toml").controllers
+    falsify = fz.load_spec(ROOT / "examples" / "falsify_compare.toml")["controllers"]
+    for entry in (sweep[1], falsify[3]):
+        assert entry["label"] == "fas_tuned" and entry["name"] == "fas"
+        for key in ("x_poles", "z_poles", "epsilon_x", "epsilon_z", "mu"):
+            np.testing.assert_array_equal(entry["gains"][key], raw[key])
+        for key in ("Q_x", "Q_z"):
+            np.testing.assert_array_equal(entry["gains"][key], raw[key])
+    assert [c if isinstance(c, str) else c["label"] for c in falsify] == [
+        "fas", "fas_nominal", "cascaded_pid", "fas_tuned"]
+    mu = raw["mu"]
+    assert max(np.real(raw["x_poles"] + raw["z_poles"])) < -mu / 2
+    for key in ("Q_x", "Q_z"):
+        q = np.asarray(raw[key])
+        np.testing.assert_array_equal(q, q.T)
+        assert np.linalg.eigvalsh(q).min() > 0
