@@ -30,6 +30,7 @@ from ._adjoint import RK4_NEXT, StepParts, rk4_update, stages_scan
 from ._controller import ControlOutput
 from ._derivatives import time_derivatives
 from ._disturbance import NoDisturbance
+from ._math import sincos
 from ._metrics import (
     Certificate,
     Chunk,
@@ -70,7 +71,8 @@ class Scenario:
         disturbance: callable pytree t -> (d1, d2, d3), or None for the shared one.
         plant: the true vehicle parameters, or None for the shared ones.
         sensor: None (the controller sees the true state) or a pytree with
-            ``measure(state, t) -> measured state``.
+            ``measure(state, t) -> measured state``; one with ``held(t)`` too (returning a
+            measurement to hold, see :func:`_held_sensor`) is sampled once per RK4 step.
     """
 
     x0: Array
@@ -209,8 +211,24 @@ def _plant(shared: Shared, scen: Scenario, s: State, u_app: Array | tuple[Array,
     the thrusts' sum and difference passed as the nominal model allocates them (m u1, J u2);
     the derivative comes as the state does, stacked or as rows."""
     d, plant = _disturbance(shared, scen)(t), _true_plant(shared, scen)
-    rows = plant_rows_collective(s, shared.nominal_mass * u_app[0],
-                                 shared.nominal_inertia * u_app[1], d, plant)
+    thrust, torque = shared.nominal_mass * u_app[0], shared.nominal_inertia * u_app[1]
+    offset = getattr(scen.sensor, "offset", None)
+    if offset is None:
+        rows = plant_rows_collective(s, thrust, torque, d, plant)
+    else:
+        # a held measurement y = s + offset (fasjax.SensorNoise in a rollout): the controller
+        # evaluates sin and cos of the measured pitch; the true pitch's are formed from
+        # them and the offset's (computed once per step), sin(y - o) = sin y cos o - cos y
+        # sin o, cos(y - o) = cos y cos o + sin y sin o, instead of a second sine and
+        # cosine at every stage: the same values up to the rounding of y = s + o (half an
+        # ulp of the pitch). Measured on the example sweep's families (one core, B = 1024):
+        # the rollout with sensor noise at 0.81 of the rate without, against 0.77
+        sin_y, cos_y = sincos(s[2] + offset[2])
+        sin_o, cos_o = sincos(offset[2])
+        sin_t, cos_t = sin_y * cos_o - cos_y * sin_o, cos_y * cos_o + sin_y * sin_o
+        a_thrust = thrust / plant.mass
+        rows = (s[3], s[4], s[5], a_thrust * sin_t + d[0],
+                a_thrust * cos_t - plant.gravity + d[1], torque / plant.inertia + d[2])
     return rows if isinstance(s, tuple) else jnp.stack(rows)
 
 
@@ -226,6 +244,15 @@ def _measure(scen: Scenario, s: Array, t: Array) -> Array:
     return s if scen.sensor is None else scen.sensor.measure(s, t)
 
 
+def _held_sensor(scen: Scenario, t: Array) -> Scenario:
+    """The scenario with its sensor sampled at ``t`` (s, a step's start) and held: a sensor
+    with a ``held(t)`` method (:class:`fasjax.SensorNoise`) is replaced by the fixed
+    measurement it returns, so that the four stages of the step see one sample, computed
+    once; other sensors are measured at each stage's time."""
+    held = getattr(scen.sensor, "held", None)
+    return scen if held is None else dataclasses.replace(scen, sensor=held(t))
+
+
 def _control(shared: Shared, scen: Scenario, s: State, c: Any, t: Array, ref: Array,
              opts: Options, rows: bool = False, reverse: bool = False
              ) -> tuple[ControlOutput, Array]:
@@ -233,9 +260,11 @@ def _control(shared: Shared, scen: Scenario, s: State, c: Any, t: Array, ref: Ar
     rows themselves, not stacked, where it declares ``takes_rows`` and the state is measured
     exactly (``adjoint="stages"``: its backward pass then has no padded copies). ``reverse``:
     call its ``reverse_step`` where it has one (the stages adjoint's backward pass, which
-    differentiates this call in reverse mode only)."""
-    if rows and scen.sensor is None and getattr(shared.controller, "takes_rows", False):
-        y = s
+    differentiates this call in reverse mode only). A sensor that declares ``takes_rows``
+    (a held one, :func:`_held_sensor`) measures the rows as rows."""
+    if rows and getattr(shared.controller, "takes_rows", False) and (
+            scen.sensor is None or getattr(scen.sensor, "takes_rows", False)):
+        y = _measure(scen, s, t)
     else:
         y = _measure(scen, jnp.stack(s) if isinstance(s, tuple) else s, t)
     ctrl = shared.controller
@@ -474,9 +503,14 @@ def _init(shared: Shared, scen: Scenario, opts: Options) -> tuple[_Carry, dict]:
 
 def _step(shared: Shared, scen: Scenario, carry: _Carry, k: Array, ref_table: Array,
           opts: Options) -> tuple[_Carry, dict]:
-    """Advance one trajectory by one RK4 step; return the record of step k's start."""
+    """Advance one trajectory by one RK4 step; return the record of step k's start.
+
+    With continuous control the sensor is sampled at the step's start and held over its
+    stages (:func:`_held_sensor`); sampled control measures only at its samples."""
     t = _time(k, shared)
     s = jnp.stack(carry.s)
+    if opts.control_every == 0:
+        scen = _held_sensor(scen, t)
     inst, c, hold = _instant(shared, scen, s, carry, k, ref_table, opts)
     rec = _record(shared, scen, s, carry.c, t, inst, hold, carry.alive, k, opts)
     s_new, c_new, finite = _rk4(shared, scen, s, c, inst, hold, k, ref_table, opts)
@@ -522,6 +556,8 @@ def _final_record(shared: Shared, scen: Scenario, carry: _Carry, ref_table: Arra
                   opts: Options) -> dict:
     k = jnp.asarray(opts.n_steps, jnp.int32)
     s = jnp.stack(carry.s)
+    if opts.control_every == 0:
+        scen = _held_sensor(scen, _time(k, shared))
     inst, _, hold = _instant(shared, scen, s, carry, k, ref_table, opts)
     return _record(shared, scen, s, carry.c, _time(k, shared), inst, hold, carry.alive, k,
                    opts)
@@ -623,6 +659,7 @@ def _stages_rollout(shared: Shared, scen: Scenario, ref_table: Array, opts: Opti
 
         def one(sc1: Scenario, c1: _Carry) -> tuple:
             t = _time(k, sh)
+            sc1 = _held_sensor(sc1, t)
             inst = _continuous_field(sh, sc1, c1.s, c1.c, t, tbl[2 * k], opts, rows=True)
             rec = _record(sh, sc1, c1.s, c1.c, t, inst, c1.hold, c1.alive, k, opts)
             s_new, c_new, finite = _rk4_continuous(sh, sc1, c1.s, c1.c, inst, k, tbl, opts,
@@ -640,7 +677,8 @@ def _stages_rollout(shared: Shared, scen: Scenario, ref_table: Array, opts: Opti
 
         def one(sc1: Scenario, c1: _Carry, inst1: _Instant, new1: tuple, al: Array) -> tuple:
             t = _time(k, sh)
-            rec = _record(sh, sc1, c1.s, c1.c, t, inst1, c1.hold, c1.alive, k, opts)
+            rec = _record(sh, _held_sensor(sc1, t), c1.s, c1.c, t, inst1, c1.hold, c1.alive,
+                          k, opts)
             return _advance(sh, c1, inst1.valid, c1.hold, new1[0], new1[1], t, opts,
                             alive=al), rec
 
@@ -651,14 +689,16 @@ def _stages_rollout(shared: Shared, scen: Scenario, ref_table: Array, opts: Opti
         sh, sc, tbl = args
 
         def one(sc1: Scenario, c1: _Carry) -> _Instant:
-            return _continuous_field(sh, sc1, c1.s, c1.c, _time(k, sh), tbl[2 * k], opts,
-                                     rows=True)
+            t = _time(k, sh)
+            return _continuous_field(sh, _held_sensor(sc1, t), c1.s, c1.c, t, tbl[2 * k],
+                                     opts, rows=True)
 
         return jax.vmap(one, **batched)(sc, state[0])
 
     def stage(args: tuple, point: tuple, i: Array, k: Array) -> tuple:
         """One trajectory (``args``' scenario and ``point`` without the batch axis)."""
         sh, sc1, tbl = args
+        sc1 = _held_sensor(sc1, _time(k, sh))
         t = _time(k, sh) + jnp.asarray(_RK4_TIME, dtype)[i] * sh.dt
         ref = tbl[2 * k + jnp.asarray(_RK4_REF, jnp.int32)[i]]
         inst = _continuous_field(sh, sc1, point[0], point[1], t, ref, opts, rows=True,
