@@ -119,7 +119,8 @@ class Options(NamedTuple):
             each its own rollout; its gradient is fastest at blocks of 1024 on a CPU).
         diagnostics_every: compute the "lyapunov"/"full" diagnostics (one or two forward-mode
             derivatives of the closed-loop flow, the costly part) only at every n-th step and
-            at the final time; their metrics are then maxima over that grid.
+            at the final time, and fold their accumulators only there; their metrics are
+            then maxima over that grid (:func:`fasjax.simulate_batch` uses 10 by default).
 
         adjoint: how reverse mode differentiates the rollout. "checkpoint" (default): JAX's
             reverse mode with ``jax.checkpoint`` around each chunk of steps (the backward pass
@@ -587,10 +588,11 @@ def rollout_block(shared: Shared, scen: Scenario, ref_table: Array,
         return _chunk(sh, r, ks.astype(dtype) * sh.dt, tbl[2 * ks], ks >= half, opts)
 
     def fold(acc: dict, recs: dict, ks: Array, sh: Shared = shared,
-             tbl: Array = ref_table) -> dict:
-        """Fold records (batch last; leading axis: instants ks) into the accumulators."""
+             tbl: Array = ref_table, diagnostics: str = opts.diagnostics) -> dict:
+        """Fold records (batch last; leading axis: instants ks) into the accumulators (those
+        of ``diagnostics``; the others are left as they are)."""
         def one(a: dict, r: dict) -> dict:
-            return accumulate(a, chunk_of(r, ks, sh, tbl), sh.u_max, sh.cert, opts.diagnostics)
+            return accumulate(a, chunk_of(r, ks, sh, tbl), sh.u_max, sh.cert, diagnostics)
 
         axes = jax.tree_util.tree_map(lambda _: -1, recs)
         return jax.vmap(one, in_axes=(-1, axes), out_axes=-1)(acc, recs)
@@ -606,7 +608,15 @@ def rollout_block(shared: Shared, scen: Scenario, ref_table: Array,
         # read back (measured 1.4x faster than folding a chunk of 25 records at its end)
         c, a = state
         c, rec = v_step(scen, c, k)
-        a = fold(a, jax.tree_util.tree_map(lambda x: x[None], rec), k[None])
+        recs = jax.tree_util.tree_map(lambda x: x[None], rec)
+        if opts.diagnostics != "basic" and opts.diagnostics_every > 1:
+            # the x-channel accumulators only on the diagnostics' grid (a real branch: the
+            # predicate depends on the step only); the final record is folded below
+            a = jax.lax.cond(k % opts.diagnostics_every == 0,
+                             lambda a: fold(a, recs, k[None]),
+                             lambda a: fold(a, recs, k[None], diagnostics="basic"), a)
+        else:
+            a = fold(a, recs, k[None])
         return (c, a), (rec if opts.save_every else {})
 
     def chunk_body(state: tuple, ks: Array) -> tuple[tuple, dict]:

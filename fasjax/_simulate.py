@@ -275,10 +275,14 @@ def _reference_samples(cfg: Config, time: np.ndarray, dtype: Any) -> np.ndarray:
     return np.asarray(jax.jit(jax.vmap(lambda t: jnp.asarray(ref(t))))(ts))
 
 
+#: simulate_batch's default grid of the x-channel diagnostics, in steps
+DEFAULT_DIAGNOSTICS_EVERY = 10
+
+
 def simulate_batch(cfg: Config, x0s: Any, disturbances: Any = None, *, t_final: float = 20.0,
                    dt: float = 1e-3, plants: Any = None, sensors: Any = None,
                    controller: Any = None, metrics_only: bool = True, save_every: int = 1,
-                   diagnostics: str = "lyapunov", diagnostics_every: int = 1,
+                   diagnostics: str = "lyapunov", diagnostics_every: int | None = None,
                    block: int = 2048, devices: Any = None, dtype: Any = None) -> BatchResult:
     """Simulate a batch of closed loops, one per row of ``x0s`` (B, 6).
 
@@ -292,12 +296,24 @@ def simulate_batch(cfg: Config, x0s: Any, disturbances: Any = None, *, t_final: 
             ``cfg.disturbance`` everywhere.
         plants: a :class:`PlantParams` with (B,) leaves for model mismatch, or None.
         sensors: a sensor pytree with (B, ...) leaves (measurement noise), or None.
-        diagnostics_every: evaluate the "lyapunov"/"full" diagnostics every n-th step only
-            (the V_x, Theorem 1 x-ratio, psi_x and phi_x metrics become maxima over that grid);
-            n = 10 makes "lyapunov" cost little more than "basic".
+        diagnostics: "basic", "lyapunov" (default) or "full" (see :class:`fasjax.Options`).
+        diagnostics_every: evaluate the "lyapunov"/"full" diagnostics (the x-channel ones,
+            which take forward-mode derivatives of the closed loop) at every n-th step and
+            at the final time only. Default: ``DEFAULT_DIAGNOSTICS_EVERY`` = 10 steps (a
+            10 ms grid at dt = 1 ms), which costs some 10 % over "basic" where every step
+            costs 30-50 %; with trajectories kept, gcd(10, save_every), so that every saved
+            sample carries its V_x, psi_x and phi_x. The trade-off: V_x_max, V_x_final,
+            V_x_tail_max, theorem1_ratio_x, psi_x_max and phi_x_max are maxima over that
+            grid, so a peak between two of its instants is seen at the nearer instants only
+            (a lower bound of the every-step maximum, which ``diagnostics_every=1`` gives).
+            Every other metric uses every step.
     """
     x0a = np.asarray(x0s, dtype=float)
     dtype = resolve_dtype(x0s, dtype)
+    if diagnostics_every is None:
+        diagnostics_every = DEFAULT_DIAGNOSTICS_EVERY if metrics_only or not isinstance(
+            save_every, int | np.integer) else math.gcd(DEFAULT_DIAGNOSTICS_EVERY,
+                                                          max(int(save_every), 1))
     opts = _options(cfg, dt, t_final, save_every, diagnostics, block, keep=not metrics_only,
                     diagnostics_every=diagnostics_every)
     shared = make_shared(cfg, dt, controller=controller, dtype=dtype)

@@ -55,7 +55,7 @@ def test_batch_equals_loop_of_single_rollouts():
                        frequency=rng.uniform(1, 4, (5, 3)), phase=rng.uniform(0, 6, (5, 3)),
                        bias=np.zeros((5, 3)))
     batch = fj.simulate_batch(cfg, x0s, dist, t_final=1.0, dt=1e-3, metrics_only=False,
-                              save_every=10, block=2)
+                              save_every=10, block=2, diagnostics_every=1)
     for i in range(5):
         di = jax.tree_util.tree_map(lambda a, i=i: a[i], dist)
         single = fj.simulate(cfg.replace(disturbance=di), x0s[i], t_final=1.0, dt=1e-3,
