@@ -138,14 +138,18 @@ def init_accumulators(dtype: jnp.dtype) -> dict[str, Array]:
 
 
 def accumulate(acc: dict[str, Array], ch: Chunk, u_max: Array, cert: Certificate,
-               diagnostics: str) -> dict[str, Array]:
+               diagnostics: str, x_only: bool = False,
+               first: Array | None = None) -> dict[str, Array]:
     """Fold a chunk of samples into the accumulators.
 
     The first chunk starts at t = 0 and sets V(0) for the envelope of eq. (34), computed by
     the same operations as every later V, so that the ratio at t = 0 is exactly 1.
+    ``first`` says whether this is the first chunk (default: no sample folded yet).
+    ``x_only``: fold only the x-channel diagnostics' accumulators (of "lyapunov"/"full"),
+    for instants where they are computed apart from the others.
     """
     dtype = acc["n"].dtype
-    first = acc["n"] == 0
+    first = acc["n"] == 0 if first is None else first
     zero = jnp.zeros((), dtype)
     w = ch.alive
     wt = w & ch.tail
@@ -163,33 +167,34 @@ def accumulate(acc: dict[str, Array], ch: Chunk, u_max: Array, cert: Certificate
         idx = jnp.max(jnp.where(mask, jnp.arange(mask.shape[0]), -1))
         out[name] = jnp.where(idx >= 0, value[jnp.maximum(idx, 0)], acc[name])
 
-    mx("max_abs_ex", aex)
-    mx("max_abs_ez", aez)
-    add("sse_ex", ex * ex)
-    add("sse_ez", ez * ez)
-    add("n", jnp.ones_like(ex))
-    mx("max_abs_ex_tail", aex, wt)
-    mx("max_abs_ez_tail", aez, wt)
-    add("sse_ex_tail", ex * ex, wt)
-    add("sse_ez_tail", ez * ez, wt)
-    add("n_tail", jnp.ones_like(ex), wt)
-    au = jnp.abs(ch.u_raw)
-    mx("peak_u1", au[0])
-    mx("peak_u2", au[1])
-    excess = jnp.maximum(jnp.maximum(au[0] - u_max[0], au[1] - u_max[1]), zero)
-    mx("max_bound_excess", excess)
-    add("n_violation", (excess > 0).astype(dtype))
-    out["min_thrust"] = jnp.minimum(acc["min_thrust"],
-                                    jnp.min(jnp.where(w, ch.thrust_min, jnp.inf)))
     floor = jnp.finfo(dtype).tiny
-    V_z = lyapunov_value(cert.P_z, ch.e_z)
-    out["V0_z"] = V0_z = jnp.where(first, V_z[0], acc["V0_z"])
-    mx("V_z_max", V_z)
-    last("V_z_final", V_z)
-    mx("V_z_tail_max", V_z, wt)
-    env_z = jnp.maximum(theorem1_envelope(V0_z, ch.t, cert.mu, cert.epsilon), floor)
-    mx("theorem1_ratio_z", V_z / env_z)
-    mx("psi_z_max", jnp.abs(ch.psi_z))
+    if not x_only:
+        mx("max_abs_ex", aex)
+        mx("max_abs_ez", aez)
+        add("sse_ex", ex * ex)
+        add("sse_ez", ez * ez)
+        add("n", jnp.ones_like(ex))
+        mx("max_abs_ex_tail", aex, wt)
+        mx("max_abs_ez_tail", aez, wt)
+        add("sse_ex_tail", ex * ex, wt)
+        add("sse_ez_tail", ez * ez, wt)
+        add("n_tail", jnp.ones_like(ex), wt)
+        au = jnp.abs(ch.u_raw)
+        mx("peak_u1", au[0])
+        mx("peak_u2", au[1])
+        excess = jnp.maximum(jnp.maximum(au[0] - u_max[0], au[1] - u_max[1]), zero)
+        mx("max_bound_excess", excess)
+        add("n_violation", (excess > 0).astype(dtype))
+        out["min_thrust"] = jnp.minimum(acc["min_thrust"],
+                                        jnp.min(jnp.where(w, ch.thrust_min, jnp.inf)))
+        V_z = lyapunov_value(cert.P_z, ch.e_z)
+        out["V0_z"] = V0_z = jnp.where(first, V_z[0], acc["V0_z"])
+        mx("V_z_max", V_z)
+        last("V_z_final", V_z)
+        mx("V_z_tail_max", V_z, wt)
+        env_z = jnp.maximum(theorem1_envelope(V0_z, ch.t, cert.mu, cert.epsilon), floor)
+        mx("theorem1_ratio_z", V_z / env_z)
+        mx("psi_z_max", jnp.abs(ch.psi_z))
     if diagnostics in ("lyapunov", "full"):
         wd = w & ch.diag
         V_x = lyapunov_value(cert.P_x, ch.e_x)

@@ -383,11 +383,10 @@ def _rk4(shared: Shared, scen: Scenario, s: State, c: Any, inst: _Instant, hold:
 def _record(shared: Shared, scen: Scenario, s: State, c: Any, t: Array, inst: _Instant,
             hold: _Hold, alive: Array, k: Array, opts: Options) -> dict[str, Array]:
     """What one instant contributes to the metrics: state, commanded input, alive flag, d2,
-    and (diagnostics) the true x'', x''', x'''' along the closed-loop flow (forward-mode
-    autodiff of the vector field) with Assumption 2's term d1'' + (R1/cos^2 theta) d3,
-    at every ``diagnostics_every``-th step and at the final time."""
-    dist = _disturbance(shared, scen)
-    d = dist(t)
+    and (diagnostics) the true x'', x''', x'''' along the closed-loop flow with Assumption
+    2's term (:func:`_x_diagnostics`), at every ``diagnostics_every``-th step and at the
+    final time."""
+    d = _disturbance(shared, scen)(t)
     # the state as it comes, stacked or as rows: stacking the rows here had the stages
     # adjoint's backward pass transpose the metrics' reads of it into padded copies
     rec = {"s": s, "u_raw": _stacked(inst.u_raw),
@@ -396,28 +395,8 @@ def _record(shared: Shared, scen: Scenario, s: State, c: Any, t: Array, inst: _I
         return rec
     dtype = s[0].dtype
 
-    def flow(si: State, ci: Any, ti: Array) -> tuple[State, Any]:
-        if opts.control_every == 0:
-            r = reference_derivatives(shared.reference, ti).astype(dtype)
-            fi = _continuous_field(shared, scen, si, ci, ti, r, opts)
-            return fi.sdot, fi.cdot
-        return (_plant(shared, scen, si, _applied(shared, hold.u_raw, opts), ti),
-                jax.tree_util.tree_map(jnp.zeros_like, ci))
-
     def diagnose() -> tuple[Array, Array]:
-        tangent = (inst.sdot, inst.cdot, jnp.ones((), dtype))
-        s_dd = jax.jvp(flow, (s, c, t), tangent)[1][0]
-        derivs = [inst.sdot[3], s_dd[3]]
-        if opts.diagnostics == "full":
-            def second(si: Array, ci: Any, ti: Array) -> Array:
-                fs, fc = flow(si, ci, ti)
-                return jax.jvp(flow, (si, ci, ti), (fs, fc, jnp.ones_like(ti)))[1][0]
-
-            derivs.append(jax.jvp(second, (s, c, t), tangent)[1][3])
-        d1_ddot = time_derivatives(lambda ti: dist(ti)[0], t, 2)[2]
-        # R1 / cos^2(theta) = u1 / cos(theta) for the FAS law (eq. 6), any controller's u1
-        psi_x = d1_ddot + inst.u_raw[0] * d[2] / jnp.cos(s[2])
-        return psi_x, jnp.stack(derivs)
+        return _x_diagnostics(shared, scen, s, c, t, inst, hold, opts)
 
     if opts.diagnostics_every > 1:
         # the predicate depends on the step only, so under vmap this stays a real branch
@@ -428,6 +407,55 @@ def _record(shared: Shared, scen: Scenario, s: State, c: Any, t: Array, inst: _I
         rec["diag"] = jnp.broadcast_to(on, alive.shape)
     else:
         rec["psi_x"], rec["xd"] = diagnose()
+    return rec
+
+
+def _x_diagnostics(shared: Shared, scen: Scenario, s: State, c: Any, t: Array,
+                   inst: _Instant, hold: _Hold, opts: Options) -> tuple[Array, Array]:
+    """The x-channel diagnostics at an instant: Assumption 2's term d1'' + (R1/cos^2 theta)
+    d3 (m/s^4) and the true x'', x''' (and, "full", x'''') along the closed-loop flow, by
+    forward-mode autodiff of the vector field from the instant's derivative ``inst``."""
+    dist = _disturbance(shared, scen)
+    d = dist(t)
+    dtype = s[0].dtype
+
+    def flow(si: State, ci: Any, ti: Array) -> tuple[State, Any]:
+        if opts.control_every == 0:
+            r = reference_derivatives(shared.reference, ti).astype(dtype)
+            fi = _continuous_field(shared, scen, si, ci, ti, r, opts)
+            return fi.sdot, fi.cdot
+        return (_plant(shared, scen, si, _applied(shared, hold.u_raw, opts), ti),
+                jax.tree_util.tree_map(jnp.zeros_like, ci))
+
+    tangent = (inst.sdot, inst.cdot, jnp.ones((), dtype))
+    s_dd = jax.jvp(flow, (s, c, t), tangent)[1][0]
+    derivs = [inst.sdot[3], s_dd[3]]
+    if opts.diagnostics == "full":
+        def second(si: Array, ci: Any, ti: Array) -> Array:
+            fs, fc = flow(si, ci, ti)
+            return jax.jvp(flow, (si, ci, ti), (fs, fc, jnp.ones_like(ti)))[1][0]
+
+        derivs.append(jax.jvp(second, (s, c, t), tangent)[1][3])
+    d1_ddot = time_derivatives(lambda ti: dist(ti)[0], t, 2)[2]
+    # R1 / cos^2(theta) = u1 / cos(theta) for the FAS law (eq. 6), any controller's u1
+    psi_x = d1_ddot + inst.u_raw[0] * d[2] / jnp.cos(s[2])
+    return psi_x, jnp.stack(derivs)
+
+
+def _x_record(shared: Shared, scen: Scenario, carry: _Carry, k: Array, ref_table: Array,
+              opts: Options) -> dict[str, Array]:
+    """The record of instant k with its x-channel diagnostics, from the carry at that
+    instant (what :func:`_step` records, the instant recomputed): for the rollout's sparse
+    diagnostics, which compute these only on their grid, in a branch of their own."""
+    t = _time(k, shared)
+    s = jnp.stack(carry.s)
+    if opts.control_every == 0:
+        scen = _held_sensor(scen, t)
+    inst, _, hold = _instant(shared, scen, s, carry, k, ref_table, opts)
+    rec = _record(shared, scen, s, carry.c, t, inst, hold, carry.alive, k,
+                  opts._replace(diagnostics="basic"))
+    rec["psi_x"], rec["xd"] = _x_diagnostics(shared, scen, s, carry.c, t, inst, hold, opts)
+    rec["diag"] = jnp.ones_like(carry.alive)
     return rec
 
 
@@ -580,7 +608,17 @@ def rollout_block(shared: Shared, scen: Scenario, ref_table: Array,
     # channels are three contiguous rows rather than a strided (batch, 3) array
     scen = jax.tree_util.tree_map(lambda a: jnp.moveaxis(a, 0, -1), scen)
     carry, acc = jax.vmap(lambda sc: _init(shared, sc, opts), in_axes=-1, out_axes=-1)(scen)
-    v_step = jax.vmap(lambda sc, c, k: _step(shared, sc, c, k, ref_table, opts),
+    # sparse diagnostics (not with saved trajectories, whose samples carry theirs): the
+    # steps record the basic metrics, the x-channel ones come from a branch on their grid,
+    # which after the last step (final_k) also records the final instant, unless that step
+    # is on the grid itself, or the block holds a single trajectory (XLA's CPU compiler
+    # failed to emit that branch's basic fold for a batch of one)
+    sparse = (opts.diagnostics != "basic" and opts.diagnostics_every > 1
+              and not opts.save_every)
+    step_opts = opts._replace(diagnostics="basic") if sparse else opts
+    final_k = (opts.n_steps - 1 if sparse and (opts.n_steps - 1) % opts.diagnostics_every
+               and scen.x0.shape[-1] > 1 else opts.n_steps)
+    v_step = jax.vmap(lambda sc, c, k: _step(shared, sc, c, k, ref_table, step_opts),
                       in_axes=(-1, -1, None), out_axes=-1)
 
     def chunk_of(r: dict, ks: Array, sh: Shared = shared, tbl: Array = ref_table) -> Chunk:
@@ -588,11 +626,13 @@ def rollout_block(shared: Shared, scen: Scenario, ref_table: Array,
         return _chunk(sh, r, ks.astype(dtype) * sh.dt, tbl[2 * ks], ks >= half, opts)
 
     def fold(acc: dict, recs: dict, ks: Array, sh: Shared = shared,
-             tbl: Array = ref_table, diagnostics: str = opts.diagnostics) -> dict:
+             tbl: Array = ref_table, diagnostics: str = opts.diagnostics,
+             x_only: bool = False, first: Array | None = None) -> dict:
         """Fold records (batch last; leading axis: instants ks) into the accumulators (those
-        of ``diagnostics``; the others are left as they are)."""
+        of ``diagnostics``, or only its x-channel ones; the others are left as they are)."""
         def one(a: dict, r: dict) -> dict:
-            return accumulate(a, chunk_of(r, ks, sh, tbl), sh.u_max, sh.cert, diagnostics)
+            return accumulate(a, chunk_of(r, ks, sh, tbl), sh.u_max, sh.cert, diagnostics,
+                              x_only, first)
 
         axes = jax.tree_util.tree_map(lambda _: -1, recs)
         return jax.vmap(one, in_axes=(-1, axes), out_axes=-1)(acc, recs)
@@ -606,18 +646,40 @@ def rollout_block(shared: Shared, scen: Scenario, ref_table: Array,
     def step_and_fold(state: tuple, k: Array) -> tuple[tuple, dict]:
         # each step's record is folded at once: no per-chunk record buffers to write and
         # read back (measured 1.4x faster than folding a chunk of 25 records at its end)
-        c, a = state
-        c, rec = v_step(scen, c, k)
-        recs = jax.tree_util.tree_map(lambda x: x[None], rec)
-        if opts.diagnostics != "basic" and opts.diagnostics_every > 1:
-            # the x-channel accumulators only on the diagnostics' grid (a real branch: the
-            # predicate depends on the step only); the final record is folded below
-            a = jax.lax.cond(k % opts.diagnostics_every == 0,
-                             lambda a: fold(a, recs, k[None]),
-                             lambda a: fold(a, recs, k[None], diagnostics="basic"), a)
-        else:
-            a = fold(a, recs, k[None])
+        c0, a = state
+        sc = scen
+        if opts.control_every == 0 and getattr(scen.sensor, "held", None) is not None:
+            # the step's held measurement, sampled once for the step's stages and record
+            t = _time(k, shared)
+            sc = jax.vmap(lambda s1: _held_sensor(s1, t), in_axes=-1, out_axes=-1)(scen)
+        c, rec = v_step(sc, c0, k)
+        a = fold(a, jax.tree_util.tree_map(lambda x: x[None], rec), k[None],
+                 diagnostics=step_opts.diagnostics)
+        if sparse:
+            a = jax.lax.cond((k % opts.diagnostics_every == 0) | (k == final_k), x_fold,
+                             lambda a, c0, c, k: a, a, c0, c, k)
         return (c, a), (rec if opts.save_every else {})
+
+    def x_fold(a: dict, c0: _Carry, c: _Carry, k: Array) -> dict:
+        """The sparse diagnostics' branch after step k (a real branch: its predicate depends
+        on the step only): the x-channel record of the step's start (carry ``c0``) on their
+        grid folded into the x-channel accumulators, and after the last step the final
+        instant's whole record (carry ``c``), so that the final record needs no code of its
+        own outside the loop."""
+        final = k == final_k
+        kx = jnp.where(final, opts.n_steps, k)
+        cx = jax.tree_util.tree_map(lambda new, old: jnp.where(final, new, old), c, c0)
+        xr = jax.vmap(lambda s1, c1: _x_record(shared, s1, c1, kx, ref_table, opts),
+                      in_axes=(-1, -1), out_axes=-1)(scen, cx)
+        xr = jax.tree_util.tree_map(lambda x: x[None], xr)
+        a = fold(a, xr, kx[None], x_only=True, first=kx == 0)
+        if final_k < opts.n_steps:
+            # the final instant's basic metrics: off it the fold is masked out (as for a
+            # failed trajectory: every basic accumulator is a masked maximum, minimum, sum or
+            # last value, and the first instant's V0 was set at step 0)
+            masked = dict(xr, alive=xr["alive"] & final)
+            a = fold(a, masked, kx[None], diagnostics="basic")
+        return a
 
     def chunk_body(state: tuple, ks: Array) -> tuple[tuple, dict]:
         state, recs = jax.lax.scan(step_and_fold, state, ks)
@@ -635,11 +697,12 @@ def rollout_block(shared: Shared, scen: Scenario, ref_table: Array,
         # by n_steps / L carries instead of every stage's residuals (no cost in forward mode)
         chunk_body = jax.checkpoint(chunk_body, prevent_cse=False)
         (carry, acc), saved = jax.lax.scan(chunk_body, (carry, acc), steps)
-    last = jax.vmap(lambda sc, c: _final_record(shared, sc, c, ref_table, opts),
-                    in_axes=(-1, -1), out_axes=-1)(scen, carry)
-    last = jax.tree_util.tree_map(lambda a: a[None], last)
     k_end = jnp.full((1,), opts.n_steps, jnp.int32)
-    acc = fold(acc, last, k_end)
+    if final_k == opts.n_steps:  # the final record was not folded in the loop
+        last = jax.vmap(lambda sc, c: _final_record(shared, sc, c, ref_table, opts),
+                        in_axes=(-1, -1), out_axes=-1)(scen, carry)
+        last = jax.tree_util.tree_map(lambda a: a[None], last)
+        acc = fold(acc, last, k_end)
     metrics = jax.vmap(lambda a, al, tf: finalize(a, ~al, tf, opts.diagnostics),
                        in_axes=(-1, -1, -1))(acc, carry.alive, carry.t_fail)
     if not opts.save_every:
