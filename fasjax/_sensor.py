@@ -56,6 +56,29 @@ def mix32(x: Array) -> Array:
     return x ^ (x >> np.uint32(s3))
 
 
+def stream_keys(key: ArrayLike, n: int) -> np.ndarray:
+    """n trajectory keys (uint32 (n, 2)) derived from ``key`` (uint32 (2,), e.g. a legacy
+    ``jax.random.PRNGKey``) by the same keyed hash: key j is the words of the counters
+    2 j + g and 2 j + 1 + g, ``mix(mix(c + k0) ^ k1)``, with g = 0x9E3779B9 (so that the
+    all-zero key, mix's fixed point, gives no zero word). Computed with NumPy (nothing to
+    compile)."""
+    k0, k1 = (np.uint64(v) for v in np.asarray(key, np.uint32).reshape(2))
+    c = np.arange(2 * n, dtype=np.uint64) + k0 + np.uint64(0x9E3779B9)
+    words = _np_mix32(_np_mix32(c & np.uint64(0xFFFFFFFF)) ^ k1)
+    return words.astype(np.uint32).reshape(n, 2)
+
+
+def _np_mix32(x: np.ndarray) -> np.ndarray:
+    """:func:`mix32` in NumPy, on uint64 arrays holding 32-bit values."""
+    s1, m1, s2, m2, s3 = (np.uint64(v) for v in _MIX)
+    mask = np.uint64(0xFFFFFFFF)
+    x = x ^ (x >> s1)
+    x = (x * m1) & mask
+    x = x ^ (x >> s2)
+    x = (x * m2) & mask
+    return x ^ (x >> s3)
+
+
 def counter_words(key: ArrayLike, index: ArrayLike) -> tuple[Array, ...]:
     """The six uint32 words of sample period ``index`` (uint32) of the stream ``key``
     (uint32 (2,), e.g. a legacy ``jax.random.PRNGKey``): ``mix(mix(6 index + i + k0) ^ k1)``,

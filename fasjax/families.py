@@ -19,7 +19,7 @@ from jax import Array
 
 from ._disturbance import BandLimited, Bias, Gust, Sinusoid, Step
 from ._plant import PlantParams
-from ._sensor import SensorNoise
+from ._sensor import SensorNoise, stream_keys
 
 Range = Sequence[float] | Sequence[Sequence[float]]
 
@@ -153,13 +153,17 @@ def sample_plants(key: Array, n: int, mass: Sequence[float] = (1.0, 1.0),
 
 def sample_sensor_noise(key: Array, n: int, sigma: Sequence[float],
                         period: float) -> SensorNoise:
-    """One independent noise stream per trajectory (see :class:`fasjax.SensorNoise`)."""
+    """One independent noise stream per trajectory (see :class:`fasjax.SensorNoise`): the
+    trajectories' keys are derived from ``key`` by the noise's own counter-based hash
+    (:func:`fasjax._sensor.stream_keys`), sigma (6,) and the period (s) are shared."""
     n = _count(n)
     sig = np.broadcast_to(np.asarray(sigma, dtype=float), (6,))
     if np.any(sig < 0) or not np.all(np.isfinite(sig)):
         raise ValueError(f"sigma must be 6 finite values >= 0, got {sigma!r}")
     if not (math.isfinite(period) and period > 0):
         raise ValueError(f"period must be > 0 s, got {period!r}")
-    keys = np.asarray(jax.random.split(key, n))
+    if jnp.issubdtype(jnp.asarray(key).dtype, jax.dtypes.prng_key):
+        key = jax.random.key_data(key)
+    keys = stream_keys(np.asarray(key, np.uint32), n)
     return SensorNoise(key=keys, sigma=np.broadcast_to(sig, (n, 6)).copy(),
                        period=np.full(n, float(period)))

@@ -23,6 +23,7 @@ from fasjax._sensor import (
     counter_words,
     mix32,
     standard_normals,
+    stream_keys,
 )
 
 Z = 4.9  # two-sided normal quantile of probability ~1e-6
@@ -65,6 +66,10 @@ def test_the_hash_and_the_words_match_an_independent_computation():
         np.testing.assert_array_equal(words[:, i], expected)
     # a bijection of the counter 6 n + i: no word repeats within a stream
     assert np.unique(words).size == words.size
+    # the trajectories' keys: the words of the counters 2 j + g, 2 j + 1 + g
+    c = (np.arange(100, dtype=np.uint64) + int(key[0]) + 0x9E3779B9) & 0xFFFFFFFF
+    expected = _np_mix32(_np_mix32(c.astype(np.uint32)) ^ key[1]).reshape(50, 2)
+    np.testing.assert_array_equal(stream_keys(key, 50), expected)
 
 
 def test_box_muller_matches_numpy_on_the_same_uniforms():

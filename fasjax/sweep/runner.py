@@ -208,6 +208,7 @@ def run_sweep(spec: SweepSpec, out: str | pathlib.Path, *, devices: Any = None,
     bar = _progress_bar(progress, sum(per_chunk.values()), sum(per_chunk[c] for c in done),
                         pid, n_proc)
     runner = BlockRunner(spec, devices)
+    compile_clock = CompileClock()
     t0, cpu0 = time.perf_counter(), time.process_time()
     t_first = cpu_first = None
     pending: collections.deque = collections.deque()
@@ -229,11 +230,13 @@ def run_sweep(spec: SweepSpec, out: str | pathlib.Path, *, devices: Any = None,
         raise
     finally:
         bar.close()
+        compile_clock.stop()
     runner.close()
     wall = time.perf_counter() - t0
     record = _record(spec, devices, pid, n_proc, computed, todo, wall, t_first, t0)
     record.update(cpu_s=time.process_time() - cpu0,
-                  first_chunk_cpu_s=None if cpu_first is None else cpu_first - cpu0)
+                  first_chunk_cpu_s=None if cpu_first is None else cpu_first - cpu0,
+                  compile_s=compile_clock.seconds, compile_cache_hits=compile_clock.hits)
     store.write_run_record(out, pid, n_proc, record)
     complete = len(store.finished_chunks(out, spec)) == spec.n_chunks
     summary = None
@@ -254,6 +257,39 @@ def _finish(out: pathlib.Path, spec: SweepSpec, runner: BlockRunner, item: tuple
     store.write_chunk(out, spec, c, metrics, params)
     computed.append(c)
     bar.update(draw.info.count * len(spec.controllers))
+
+
+class CompileClock:
+    """Seconds this process spends turning programs into executables while it runs: JAX's
+    tracing, lowering and XLA compilation (or loading from the persistent compilation
+    cache), from JAX's monitoring events, and the cache hits among them."""
+
+    #: the duration events summed (s)
+    EVENTS = ("/jax/core/compile/jaxpr_trace_duration",
+              "/jax/core/compile/jaxpr_to_mlir_module_duration",
+              "/jax/core/compile/backend_compile_duration")
+
+    def __init__(self) -> None:
+        self.seconds = 0.0
+        self.hits = 0
+        self._lock = threading.Lock()
+        jax.monitoring.register_event_duration_secs_listener(self._on_duration)
+        jax.monitoring.register_event_listener(self._on_event)
+
+    def _on_duration(self, event: str, duration: float, **kwargs: Any) -> None:
+        if event in self.EVENTS:
+            with self._lock:
+                self.seconds += duration
+
+    def _on_event(self, event: str, **kwargs: Any) -> None:
+        if event == "/jax/compilation_cache/cache_hits":
+            with self._lock:
+                self.hits += 1
+
+    def stop(self) -> None:
+        """Stop listening (the totals stay)."""
+        jax.monitoring.unregister_event_duration_listener(self._on_duration)
+        jax.monitoring.unregister_event_listener(self._on_event)
 
 
 def _record(spec: SweepSpec, devices: tuple, pid: int, n_proc: int, computed: list[int],

@@ -157,6 +157,13 @@ def _worker_command(out: pathlib.Path, x64: bool) -> list[str]:
 
 def _worker_env(index: int, count: int, cpu: int) -> dict[str, str]:
     env = dict(os.environ)
+    # the parent's persistent compilation cache, also where set through jax.config only
+    # (fasjax._compile_cache exports its choice to the environment itself): the workers
+    # compile the same program, and the later ones, or a resume, load it from there
+    jax = sys.modules.get("jax")
+    folder = jax.config.jax_compilation_cache_dir if jax is not None else None
+    if folder and not env.get("JAX_COMPILATION_CACHE_DIR"):
+        env["JAX_COMPILATION_CACHE_DIR"] = str(folder)
     env[WORKER_ENV] = f"{index}/{count}/{cpu}/{os.getpid()}"
     env["JAX_NUM_CPU_DEVICES"] = "1"
     env["PJRT_NPROC"] = "1"  # one intra-op thread: XLA compiles without task splitting
