@@ -4,8 +4,10 @@
     python benchmarks/rollout.py --quick    # a small check
 
 Prints trajectory-steps per second for (a) fasjax's batched rollout (float32, RK4,
-metrics only, all CPU devices), (b) the same closed loop as a NumPy-vectorised RK4 over the
-batch, (c) scipy's solve_ivp (RK45, rtol 1e-8) one trajectory at a time; the ratios a/b and
+metrics only, all CPU devices; "basic" diagnostics, and beside it ``fj.simulate_batch`` and
+``fj.simulate`` with their default diagnostics, target >= 0.85 of "basic"), (b) the same
+closed loop as a NumPy-vectorised RK4 over the batch, (c) scipy's solve_ivp (RK45,
+rtol 1e-8) one trajectory at a time; the ratios a/b and
 a/c; (a') the same batch in one pinned single-device process per core, as ``fasjax sweep``
 runs on a CPU host, and its ratios; the compile time; the cost of one gradient (forward and
 reverse mode: JAX's through checkpointed chunks, and the structured adjoint
@@ -39,6 +41,7 @@ import numpy as np  # noqa: E402
 from scipy.integrate import solve_ivp  # noqa: E402
 
 import fasjax as fj  # noqa: E402
+from fasjax._simulate import DEFAULT_DIAGNOSTICS_EVERY  # noqa: E402
 from fasjax.sweep.workers import schedulable_cpus  # noqa: E402
 
 
@@ -69,6 +72,42 @@ def bench_jax(cfg: fj.Config, B: int, t_final: float, dt: float, block: int) -> 
     n_steps = round(t_final / dt)
     return {"tps": B * n_steps / run, "compile": first - run, "run": run,
             "failed": int(out.failed.sum())}
+
+
+#: the share of the "basic" throughput that the default diagnostics must keep (issue 25)
+TARGET_DEFAULT_RATIO = 0.85
+
+
+def bench_defaults(cfg: fj.Config, B: int, t_final: float, dt: float, block: int,
+                   rounds: int = 3) -> dict:
+    """``fj.simulate_batch`` with its default diagnostics beside ``diagnostics="basic"``, and
+    ``fj.simulate`` (one trajectory, saved every step) likewise: each compiled first, then
+    timed in ``rounds`` interleaved rounds (so that a slow spell of the machine hits both);
+    the best run of each, as for (a)."""
+    x0 = initial_states(B)
+    n_steps = round(t_final / dt)
+    calls = {
+        "batch_basic": lambda: fj.simulate_batch(cfg, x0, t_final=t_final, dt=dt,
+                                                 diagnostics="basic", block=block),
+        "batch_default": lambda: fj.simulate_batch(cfg, x0, t_final=t_final, dt=dt,
+                                                   block=block),
+        "single_basic": lambda: fj.simulate(cfg, x0[0], t_final=t_final, dt=dt,
+                                            diagnostics="basic"),
+        "single_default": lambda: fj.simulate(cfg, x0[0], t_final=t_final, dt=dt),
+    }
+    for f in calls.values():
+        f()
+    best = dict.fromkeys(calls, np.inf)
+    for _ in range(rounds):
+        for name, f in calls.items():
+            t0 = time.perf_counter()
+            f()
+            best[name] = min(best[name], time.perf_counter() - t0)
+    out = {name: (B if name.startswith("batch") else 1) * n_steps / t
+           for name, t in best.items()}
+    out["batch_ratio"] = out["batch_default"] / out["batch_basic"]
+    out["single_ratio"] = out["single_default"] / out["single_basic"]
+    return out
 
 
 def child_part(part: str, folder: str, B: int, t_final: float, dt: float, block: int) -> None:
@@ -246,6 +285,16 @@ def main() -> None:
     print(f"(a) fasjax batched rollout : {a['tps']:.3g} traj-steps/s  (run {a['run']:.2f} s, "
           f"compile {a['compile']:.2f} s, failed {a['failed']}; one process, "
           f"{len(jax.devices())} devices)")
+    dflt = bench_defaults(cfg, B, t_final, dt, args.block, rounds=1 if args.quick else 3)
+    print(f"(a) with fj.simulate_batch's default diagnostics (\"lyapunov\", the x-channel ones "
+          f"every {DEFAULT_DIAGNOSTICS_EVERY} steps): {dflt['batch_default']:.3g} "
+          f"traj-steps/s against {dflt['batch_basic']:.3g} with \"basic\": "
+          f"{dflt['batch_ratio']:.2f} of it (target >= {TARGET_DEFAULT_RATIO:.2f}; "
+          "interleaved runs, the best of each)")
+    print(f"    fj.simulate (one trajectory saved every step), its default (\"full\", every "
+          f"step) against \"basic\": {dflt['single_default']:.3g} against "
+          f"{dflt['single_basic']:.3g} steps/s, {dflt['single_ratio']:.2f} of it (target >= "
+          f"{TARGET_DEFAULT_RATIO:.2f})")
     ap_ = bench_per_core(B, t_final, dt, args.block) if len(schedulable_cpus()) > 1 else None
     if ap_ is not None:
         print(f"(a') the same, one pinned single-device process per core: {ap_['tps']:.3g} "
@@ -303,7 +352,8 @@ def main() -> None:
               f"{ap_['tps'] / c['library']['tps']:.0f} (library controller), "
               f"{ap_['tps'] / c['fused']['tps']:.0f} (hand-fused loop)")
     print(f"ratios: a/b = {a['tps'] / b:.1f} against the bare loop, {a['tps'] / bm:.1f} "
-          f"against the loop with metrics (target >= 10); a/c = "
+          f"against the loop with metrics (target >= 10), with the default diagnostics "
+          f"{dflt['batch_default'] / b:.1f} and {dflt['batch_default'] / bm:.1f}; a/c = "
           f"{a['tps'] / c['library']['tps']:.0f} against the library controller, "
           f"{a['tps'] / c['fused']['tps']:.0f} against the hand-fused loop (target >= 2000; "
           f"per trajectory of the same horizon); compile {a['compile']:.1f} s (target <= 10); "

@@ -442,6 +442,25 @@ def _x_diagnostics(shared: Shared, scen: Scenario, s: State, c: Any, t: Array,
     return psi_x, jnp.stack(derivs)
 
 
+def _x_at(shared: Shared, scen: Scenario, s: Array, c: Any, u_raw: Array, k: Array,
+          ref_table: Array, opts: Options) -> tuple[Array, Array]:
+    """The x-channel diagnostics (:func:`_x_diagnostics`) of instant k from what its record
+    holds: the state ``s`` (6,), the controller state ``c`` at the instant and, for sampled
+    control, the input held after its sample ``u_raw``."""
+    t = _time(k, shared)
+    if opts.control_every == 0:
+        scen = _held_sensor(scen, t)
+        inst = _continuous_field(shared, scen, s, c, t, ref_table[2 * k], opts)
+        hold = _Hold(inst.u_raw, inst.u_app, inst.valid)
+    else:
+        u_app = _applied(shared, u_raw, opts)
+        sdot = _plant(shared, scen, s, u_app, t)
+        zeros = jax.tree_util.tree_map(jnp.zeros_like, c)
+        hold = _Hold(u_raw, u_app, jnp.ones((), bool))
+        inst = _Instant(u_raw, u_app, sdot, zeros, hold.valid)
+    return _x_diagnostics(shared, scen, s, c, t, inst, hold, opts)
+
+
 def _x_record(shared: Shared, scen: Scenario, carry: _Carry, k: Array, ref_table: Array,
               opts: Options) -> dict[str, Array]:
     """The record of instant k with its x-channel diagnostics, from the carry at that
@@ -493,7 +512,7 @@ def _chunk(shared: Shared, recs: dict[str, Array], t: Array, refs: Array, tail: 
     else:
         e_x = jnp.stack([s[:, 0] - refs[:, 0, 0], s[:, 3] - refs[:, 0, 1], zeros, zeros])
         psi_x = zeros
-    if opts.diagnostics == "full":
+    if opts.diagnostics == "full" and "xd" in recs:
         Kx = shared.K_x
         phi_x = (recs["xd"][:, 2] + Kx[0] * e_x[0] + Kx[1] * e_x[1] + Kx[2] * e_x[2]
                  + Kx[3] * e_x[3] - refs[:, 0, 4])
@@ -611,13 +630,20 @@ def rollout_block(shared: Shared, scen: Scenario, ref_table: Array,
     # sparse diagnostics (not with saved trajectories, whose samples carry theirs): the
     # steps record the basic metrics, the x-channel ones come from a branch on their grid,
     # which after the last step (final_k) also records the final instant, unless that step
-    # is on the grid itself, or the block holds a single trajectory (XLA's CPU compiler
-    # failed to emit that branch's basic fold for a batch of one)
+    # is on the grid itself or the diagnostics are "full". Not for a block of a single
+    # trajectory, which records them in its steps (_record's own branch). XLA's CPU
+    # compiler failed to emit the branch's folds for a batch of one, and the final
+    # instant's for "full" (an instant's index typed as a float in a fused loop)
     sparse = (opts.diagnostics != "basic" and opts.diagnostics_every > 1
-              and not opts.save_every)
-    step_opts = opts._replace(diagnostics="basic") if sparse else opts
+              and not opts.save_every and scen.x0.shape[-1] > 1)
+    # every instant saved (fj.simulate's default): the steps record the basic metrics and
+    # each chunk's x-channel diagnostics are computed after its steps, for all its instants
+    # at once (a single trajectory's derivatives step by step were some 40 small loops a
+    # step, the x-channel diagnostics then a third of its time)
+    post = opts.diagnostics != "basic" and opts.save_every == 1
+    step_opts = opts._replace(diagnostics="basic") if sparse or post else opts
     final_k = (opts.n_steps - 1 if sparse and (opts.n_steps - 1) % opts.diagnostics_every
-               and scen.x0.shape[-1] > 1 else opts.n_steps)
+               and opts.diagnostics != "full" else opts.n_steps)
     v_step = jax.vmap(lambda sc, c, k: _step(shared, sc, c, k, ref_table, step_opts),
                       in_axes=(-1, -1, None), out_axes=-1)
 
@@ -655,6 +681,8 @@ def rollout_block(shared: Shared, scen: Scenario, ref_table: Array,
         c, rec = v_step(sc, c0, k)
         a = fold(a, jax.tree_util.tree_map(lambda x: x[None], rec), k[None],
                  diagnostics=step_opts.diagnostics)
+        if post:
+            rec = dict(rec, c=c0.c)
         if sparse:
             a = jax.lax.cond((k % opts.diagnostics_every == 0) | (k == final_k), x_fold,
                              lambda a, c0, c, k: a, a, c0, c, k)
@@ -681,10 +709,27 @@ def rollout_block(shared: Shared, scen: Scenario, ref_table: Array,
             a = fold(a, masked, kx[None], diagnostics="basic")
         return a
 
+    def x_post(state: tuple, recs: dict, ks: Array) -> tuple[tuple, dict]:
+        """A chunk's x-channel diagnostics from its records (leading axis: instants ks),
+        folded into the accumulators and added to the records."""
+        def at(r: dict, k: Array) -> tuple[Array, Array]:
+            return jax.vmap(
+                lambda sc, s1, c1, u1: _x_at(shared, sc, s1, c1, u1, k, ref_table, opts),
+                in_axes=(-1, -1, -1, -1), out_axes=-1)(scen, r["s"], r["c"], r["u_raw"])
+
+        psi_x, xd = jax.vmap(at)(recs, ks)
+        on = (ks % opts.diagnostics_every == 0) | (ks == opts.n_steps)
+        recs = dict(recs, psi_x=psi_x, xd=xd,
+                    diag=jnp.broadcast_to(on[:, None], recs["alive"].shape))
+        c, a = state
+        return (c, fold(a, recs, ks, x_only=True, first=ks[0] == 0)), recs
+
     def chunk_body(state: tuple, ks: Array) -> tuple[tuple, dict]:
         state, recs = jax.lax.scan(step_and_fold, state, ks)
         if not opts.save_every:
             return state, {}
+        if post:
+            state, recs = x_post(state, recs, ks)
         pick = slice(None, None, opts.save_every)
         return state, samples(jax.tree_util.tree_map(lambda x: x[pick], recs), ks[pick])
 

@@ -244,7 +244,11 @@ def simulate(cfg: Config, x0: Any, t_final: float = 20.0, dt: float = 1e-3, *,
         dt: RK4 step in s.
         save_every: keep every ``save_every``-th step (output decimation).
         controller: another controller with the :class:`fasjax.Controller` interface.
-        diagnostics: "basic", "lyapunov" or "full" (see :class:`fasjax.Options`).
+        diagnostics: "basic", "lyapunov" or "full" (default; see :class:`fasjax.Options`),
+            at every step. With ``save_every=1`` the x-channel ones (V_x, psi_x, phi_x) are
+            computed after each chunk of steps for all its instants at once, as a batch,
+            rather than one step at a time: the same values, at a fraction of the cost
+            for a single trajectory.
         dtype: float32 or float64 (default: float64 only if x64 is on and x0 is float64).
     """
     x0a = np.asarray(x0, dtype=float)

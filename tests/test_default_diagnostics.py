@@ -73,3 +73,27 @@ def test_kept_trajectories_carry_their_diagnostics_at_every_saved_sample():
     np.testing.assert_allclose(kept.trajectories["V_x"][0], one["V_x"], rtol=1e-9)
     np.testing.assert_allclose(kept.trajectories["psi_x"][0], one["psi_x"], rtol=1e-9,
                                atol=1e-15)
+
+
+def test_full_diagnostics_on_a_grid_and_in_a_saved_trajectory_match_every_step():
+    """The "full" level three ways: on simulate_batch's default grid (the maxima over a
+    subset, the final values equal), and simulate's, whose x-channel diagnostics of a
+    trajectory saved at every step are computed chunk by chunk after the steps: the same
+    metrics and signals as computed in each step (simulate_batch at every step, simulate
+    saving every second step)."""
+    cfg = fj.paper_setup()
+    x0s = initial_state("perturbed", cfg) + np.array([[0.0] * 6, [0.02, -0.03, 0.01, 0, 0, 0],
+                                                       [-0.05, 0.04, 0.0, 0.1, 0, 0]])
+    kw = dict(t_final=0.5, dt=1e-3, diagnostics="full")
+    grid = fj.simulate_batch(cfg, x0s, **kw).metrics
+    every = fj.simulate_batch(cfg, x0s, **kw, diagnostics_every=1).metrics
+    for name in ("V_x_max", "theorem1_ratio_x", "psi_x_max", "phi_x_max"):
+        assert np.all(grid[name] <= every[name] * (1 + 1e-9)), name
+    np.testing.assert_allclose(grid["V_x_final"], every["V_x_final"], rtol=1e-9)
+    one = fj.simulate(cfg, x0s[2], **kw)
+    for name, value in one.metrics.items():
+        np.testing.assert_allclose(value, every[name][2], rtol=1e-9, atol=1e-15, err_msg=name)
+    half = fj.simulate(cfg, x0s[2], **kw, save_every=2)
+    for sig in ("V_x", "psi_x", "phi_x"):
+        np.testing.assert_allclose(one[sig][::2], half[sig], rtol=1e-9, atol=1e-12,
+                                   err_msg=sig)
