@@ -1,15 +1,29 @@
-"""Benchmark of ``fasjax sweep``: throughput with chunking and I/O against the bare batched
-rollout on the same batch, the overhead ratio, peak memory at two sizes, and the extrapolated
-time of 10^6 paper-length trajectories.
+"""Benchmark of ``fasjax sweep``, in two sections printed by one run.
 
-    python benchmarks/sweep.py            # 10^4 trajectories, 20 s at dt = 1 ms, float32
-    python benchmarks/sweep.py --quick    # a small size, to check that it works
+    python benchmarks/sweep.py            # both sections, full sizes (a quiet machine)
+    python benchmarks/sweep.py --quick    # small sizes, to check that it works
+    python benchmarks/sweep.py --section families   # (or overhead) one section only
 
-Every measurement runs in its own subprocess (peak memory from ``resource.getrusage``).
-``fasjax sweep`` runs as its default does (one pinned single-device worker process per core
-on a CPU host) and with ``--workers 1`` (one process, one JAX CPU device per core); the bare
-rollout runs both ways too, so that the overhead of chunking and I/O is measured like for
-like beside the overhead against the core benchmark's single-process rollout.
+"overhead": throughput with chunking and I/O against the bare batched rollout on the same
+batch, the overhead ratio, peak memory at two sizes, and the extrapolated time of 10^6
+paper-length trajectories. ``fasjax sweep`` runs as its default does (one pinned
+single-device worker process per core on a CPU host) and with ``--workers 1`` (one process,
+one JAX CPU device per core); the bare rollout runs both ways too, so that the overhead of
+chunking and I/O is measured like for like beside the overhead against the core benchmark's
+single-process rollout.
+
+"families": ``examples/sweep_paper.toml`` with each of its families alone, without
+``[families.sensor_noise]``, and whole (one controller, 16384 samples), side by side with the
+bare per-core rollout of the core benchmark's spec: the steady throughput of each, the
+compile time of its first chunk (JAX's tracing, lowering and XLA compilation in the worker,
+from its run record), the full spec's rate against the same spec without sensor noise
+(target >= 80 %), the compile time of the first chunk of each example spec (target <= 10 s)
+and of a second run from the persistent compilation cache, and the extrapolated time of
+10^6 rollouts of the example spec.
+
+Every measurement runs in its own subprocess (peak memory from ``resource.getrusage``), with
+the persistent compilation cache off unless stated, so that every compile time is a first
+compilation.
 """
 
 from __future__ import annotations
@@ -18,11 +32,13 @@ import argparse
 import json
 import os
 import pathlib
+import re
 import resource
 import subprocess
 import sys
 import tempfile
 import time
+from typing import Any
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -30,11 +46,15 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 
 import _side_by_side  # noqa: E402
 
+from fasjax.sweep import parse_spec  # noqa: E402
 from fasjax.sweep.workers import schedulable_cpus  # noqa: E402
 
 TARGET_OVERHEAD = 0.10
 TARGET_MEMORY_MB = 2048
 TARGET_MILLION_MIN = 20.0
+TARGET_NOISE_RATIO = 0.80
+TARGET_COMPILE_S = 10.0
+EXAMPLES = ROOT / "examples"
 
 SPEC = """
 name = "benchmark"
@@ -63,10 +83,14 @@ def _rss_mb(who: int) -> float:
     return resource.getrusage(who).ru_maxrss / 1024.0
 
 
-def child_sweep(spec: str, out: str, workers: str) -> None:
-    """Run ``fasjax sweep`` in this process (``--workers``); print wall time, the run
-    records and peak memory (this process, and its largest worker process)."""
+def child_sweep(spec: str, out: str, workers: str, cache: str | None = None) -> None:
+    """Run ``fasjax sweep`` in this process (``--workers``), with the persistent compilation
+    cache in the folder ``cache`` or off (its workers inherit the choice); print wall time,
+    the run records and peak memory (this process, and its largest worker process)."""
+    from fasjax._compile_cache import enable_compilation_cache
     from fasjax.cli import main
+
+    enable_compilation_cache(cache, enabled=bool(cache))
 
     t0 = time.perf_counter()
     rc = main(["sweep", spec, "--out", out, "--quiet", "--workers", workers])
@@ -115,13 +139,20 @@ def child_bare(spec_path: str, part: str, barrier: str) -> None:
         cpu.append(time.process_time() - c0)
     best = 1 + int(times[2] < times[1])
     print(json.dumps({"first_s": times[0], "wall_s": times[best], "cpu_s": cpu[best],
+                      "compile_s": times[0] - times[best],
                       "n": int(x0s.shape[0]),
                       "devices": len(jax.local_devices()),
                       "maxrss_mb": _rss_mb(resource.RUSAGE_SELF)}))
 
 
+def _no_cache_env() -> dict[str, str]:
+    """This process's environment with the persistent compilation cache off."""
+    env = {k: v for k, v in os.environ.items() if k != "JAX_COMPILATION_CACHE_DIR"}
+    return dict(env, FASJAX_COMPILATION_CACHE="0", PYTHONPATH=str(ROOT))
+
+
 def _child(args: list[str]) -> dict:
-    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    env = _no_cache_env()
     env.setdefault("JAX_NUM_CPU_DEVICES", str(os.cpu_count() or 1))
     proc = subprocess.run([sys.executable, __file__, *args], env=env,
                           capture_output=True, text=True, check=False)
@@ -136,13 +167,14 @@ def _bare_per_core(spec: pathlib.Path, n: int, barrier: pathlib.Path) -> dict:
     barrier.mkdir()
     outs = _side_by_side.run_children(
         [[__file__, "--child-bare", str(spec), f"{i}/{n}", str(barrier)] for i in range(n)],
-        _side_by_side.per_core_env(), "--child-bare (per core)")
+        dict(_side_by_side.per_core_env(), **_no_cache_env()), "--child-bare (per core)")
     # side by side their rates add up, as the sweep's workers' do (with a few chunks the
     # shares differ: 3 chunks against 2 for 10^4 in chunks of 2048)
     n = sum(o["n"] for o in outs)
     rate = sum(o["n"] / o["wall_s"] for o in outs)
     return {"wall_s": n / rate, "cpu_s": sum(o["cpu_s"] for o in outs), "n": n,
-            "maxrss_mb": max(o["maxrss_mb"] for o in outs)}
+            "maxrss_mb": max(o["maxrss_mb"] for o in outs),
+            "compile_s": max(o["compile_s"] for o in outs)}
 
 
 def _steady(full: dict, chunk: int) -> tuple[float, float | None, float]:
@@ -161,10 +193,126 @@ def _steady(full: dict, chunk: int) -> tuple[float, float | None, float]:
     return rate, (later_all / cpu_all if cpu_all > 0 else None), fixed
 
 
+def _example_sections(path: pathlib.Path) -> tuple[str, dict[str, str]]:
+    """An example spec's text cut into its head (top-level keys and ``[setup]``) and its
+    ``[families.NAME]`` sections, by name (comments kept)."""
+    text = path.read_text()
+    head, *rest = re.split(r"(?m)^(?=\[families\.)", text)
+    families = {}
+    for block in rest:
+        name = re.match(r"\[families\.(\w+)\]", block).group(1)
+        families[name] = block
+    return head, families
+
+
+def _spec_with(head: str, blocks: list[str], **top: Any) -> str:
+    """A spec from an example's head with some top-level values replaced, and the family
+    sections ``blocks``."""
+    for key, value in top.items():
+        line = f"{key} = {json.dumps(value)}"
+        head, n = re.subn(rf"(?m)^{key}\s*=.*?(?=\s*(#|$))", line, head, count=1)
+        if not n:
+            head = line + "\n" + head
+    return head + "".join(blocks)
+
+
+def _steady_rate(full: dict, chunk: int) -> tuple[float, float]:
+    """Steady trajectories/s of a sweep child (its workers add up) and its fixed time."""
+    rate, _, fixed = _steady(full, chunk)
+    return rate, fixed
+
+
+def _compile_s(full: dict) -> float:
+    """The longest time a worker of a sweep child spent tracing, lowering and compiling
+    (or loading from the persistent cache); the workers compile side by side."""
+    return max(r.get("compile_s", float("nan")) for r in full["records"])
+
+
+def families_section(a: argparse.Namespace) -> None:
+    """Each family of ``examples/sweep_paper.toml`` alone, the spec without sensor noise and
+    whole, against the bare per-core rollout; compile times; the 10^6 extrapolation."""
+    head, fams = _example_sections(EXAMPLES / "sweep_paper.toml")
+    samples = a.samples or (1024 if a.quick else 16_384)
+    top: dict[str, Any] = dict(samples=samples, controllers=["fas"], worst=0)
+    if a.quick:
+        top.update(horizon=a.horizon or 2.0, chunk_size=256, block=128)
+    elif a.horizon:
+        top["horizon"] = a.horizon
+    head_spec = parse_spec(_spec_with(head, [], **top))
+    chunk, steps = head_spec.chunk_size, head_spec.n_steps
+    no_noise = [f for f in fams if f != "sensor_noise"]
+    variants = [(f"[families.{f}] alone", [f]) for f in fams]
+    variants += [("the example without [families.sensor_noise]", no_noise),
+                 ("the whole example spec", list(fams))]
+    cores = len(schedulable_cpus())
+    rows = []
+    with tempfile.TemporaryDirectory(prefix="fasjax-bench-") as tmp:
+        tmp = pathlib.Path(tmp)
+        base = tmp / "bare.toml"  # the core benchmark's spec at the example's options
+        base.write_text(SPEC.format(
+            samples=samples, horizon=head_spec.horizon, dt=head_spec.dt, chunk=chunk,
+            block=head_spec.block, diagnostics=head_spec.diagnostics,
+            diagnostics_every=head_spec.diagnostics_every))
+        bare = (_bare_per_core(base, cores, tmp / "barrier") if cores > 1
+                else _child(["--child-bare", str(base), "0/1", str(tmp)]))
+        for i, (name, chosen) in enumerate(variants):
+            spec = tmp / f"variant{i}.toml"
+            spec.write_text(_spec_with(head, [fams[f] for f in chosen], **top))
+            rows.append((name, _child(["--child-sweep", str(spec), str(tmp / f"out{i}"),
+                                       "auto"])))
+        whole = tmp / f"variant{len(variants) - 1}.toml"
+        cache = tmp / "jax-cache"
+        warm = [_child(["--child-sweep", str(whole), str(tmp / f"cached{j}"), "auto",
+                        "--child-cache", str(cache)]) for j in range(2)][1]
+        grid_text = (EXAMPLES / "sweep_grid.toml").read_text()
+        grid = tmp / "grid.toml"
+        grid.write_text(_spec_with(grid_text, [], horizon=2.0) if a.quick else grid_text)
+        grid_run = _child(["--child-sweep", str(grid), str(tmp / "grid"), "auto"])
+    bare_rate = bare["n"] / bare["wall_s"]
+    print(f"examples/sweep_paper.toml by family: {samples} samples x {steps} steps "
+          f"({head_spec.horizon:g} s, dt {head_spec.dt:g} s), one controller (fas), "
+          f"{head_spec.diagnostics} diagnostics every {head_spec.diagnostics_every} steps, "
+          f"chunk {chunk}, block {head_spec.block}, {cores} CPU cores, the default worker "
+          "processes; steady state after each worker's first chunk")
+    print(f"  {'':<46s} {'traj/s':>9s} {'traj-steps/s':>13s} {'vs bare':>8s} "
+          f"{'compile (s)':>12s}")
+    print(f"  {'bare rollout (core spec), pinned per core':<46s} {bare_rate:9.1f} "
+          f"{bare_rate * steps:13.3g} {1.0:8.2f} {bare['compile_s']:12.1f}")
+    rates = {}
+    for name, out in rows:
+        rate, fixed = _steady_rate(out, chunk)
+        rates[name] = (rate, fixed)
+        print(f"  {name:<46s} {rate:9.1f} {rate * steps:13.3g} {rate / bare_rate:8.2f} "
+              f"{_compile_s(out):12.1f}")
+    full_rate, full_fixed = rates[variants[-1][0]]
+    ratio = full_rate / rates[variants[-2][0]][0]
+    print(f"  the whole spec at {ratio:.2f} of the rate without sensor noise (target >= "
+          f"{TARGET_NOISE_RATIO:.2f})")
+    print(f"  first chunk's compile time (tracing, lowering, XLA; the slowest worker; target "
+          f"<= {TARGET_COMPILE_S:.0f} s): sweep_paper.toml {_compile_s(rows[-1][1]):.1f} s, "
+          f"sweep_grid.toml {_compile_s(grid_run):.1f} s; a second run of sweep_paper.toml "
+          f"with the persistent cache {_compile_s(warm):.1f} s "
+          f"({min(r.get('compile_cache_hits', 0) for r in warm['records'])} cache hits per "
+          "worker)")
+    print(f"  extrapolated 10^6 rollouts of the example spec: "
+          f"{(full_fixed + 1e6 / full_rate) / 60:.1f} min (start-up, compile and summary "
+          f"{full_fixed:.1f} s; target <= {TARGET_MILLION_MIN:.0f} min)")
+    _load_warning()
+
+
+def _load_warning() -> None:
+    if os.getloadavg()[0] > (os.cpu_count() or 1) + 0.5:
+        print(f"  warning: load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores: "
+              "other work shared the machine; compare the CPU-time figures")
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--quick", action="store_true", help="a small size (checks that it works)")
-    p.add_argument("--samples", type=int, help="trajectories (default 10^4; quick 512)")
+    p.add_argument("--section", choices=("all", "overhead", "families"), default="all",
+                   help="which section to run (default both)")
+    p.add_argument("--samples", type=int, help="trajectories (default 10^4 for the overhead "
+                   "section, 16384 for the families; quick 512, 1024)")
     p.add_argument("--horizon", type=float, help="s (default 20; quick 2)")
     p.add_argument("--dt", type=float, default=1e-3, help="s (default 1e-3)")
     p.add_argument("--chunk-size", type=int, help="trajectories per chunk (default 2048)")
@@ -174,12 +322,21 @@ def main() -> None:
     p.add_argument("--diagnostics", default="lyapunov", choices=("basic", "lyapunov", "full"),
                    help="metrics computed (default lyapunov: the Theorem 1 check in x too)")
     p.add_argument("--child-sweep", nargs=3, help=argparse.SUPPRESS)
+    p.add_argument("--child-cache", help=argparse.SUPPRESS)
     p.add_argument("--child-bare", nargs=3, help=argparse.SUPPRESS)
     a = p.parse_args()
     if a.child_sweep:
-        return child_sweep(*a.child_sweep)
+        return child_sweep(*a.child_sweep, cache=a.child_cache)
     if a.child_bare:
         return child_bare(*a.child_bare)
+    if a.section in ("all", "overhead"):
+        overhead_section(a)
+    if a.section in ("all", "families"):
+        families_section(a)
+
+
+def overhead_section(a: argparse.Namespace) -> None:
+    """The sweep against the bare rollout of the same batch (chunking and I/O)."""
     samples = a.samples or (512 if a.quick else 10_000)
     horizon = a.horizon or (2.0 if a.quick else 20.0)
     chunk = a.chunk_size or (128 if a.quick else 2048)
@@ -241,9 +398,7 @@ def main() -> None:
           f"{bare['maxrss_mb']:.0f} MB")
     print(f"  extrapolated 10^6 trajectories of this length: {million_min:.1f} min "
           f"(target <= {TARGET_MILLION_MIN:.0f} min for 20 s at 1 ms)")
-    if os.getloadavg()[0] > (os.cpu_count() or 1) + 0.5:
-        print(f"  warning: load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores: "
-              "other work shared the machine; compare the CPU-time figures")
+    _load_warning()
 
 
 if __name__ == "__main__":
