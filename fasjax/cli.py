@@ -3,6 +3,12 @@
 Each command lives in ``fasjax/commands/<name>.py`` and offers ``add_arguments(parser)`` and
 ``run(args) -> int``. A user's mistake ends with a one-line message and exit status 2, never
 a traceback (set ``FASJAX_DEBUG=1`` to see the traceback anyway).
+
+Every command turns on JAX's persistent compilation cache before it compiles anything
+(:mod:`fasjax._compile_cache`), in ``$XDG_CACHE_HOME/fasjax/jax`` (``~/.cache/fasjax/jax``)
+unless ``JAX_COMPILATION_CACHE_DIR`` names another folder, so that a second run of the same
+program loads it instead of compiling it again. ``--no-compilation-cache`` (after the
+command) or ``FASJAX_COMPILATION_CACHE=0`` turns it off.
 """
 
 from __future__ import annotations
@@ -52,6 +58,24 @@ def use_all_cpu_cores() -> None:
     os.environ.setdefault("JAX_NUM_CPU_DEVICES", str(os.cpu_count() or 1))
 
 
+def add_cache_option(parser: argparse.ArgumentParser) -> None:
+    """``--no-compilation-cache``, which every command takes."""
+    parser.add_argument(
+        "--no-compilation-cache", action="store_true",
+        help="do not use JAX's persistent compilation cache (on by default, in "
+             "$XDG_CACHE_HOME/fasjax/jax or ~/.cache/fasjax/jax, or JAX_COMPILATION_CACHE_DIR "
+             "where set; FASJAX_COMPILATION_CACHE=0 also turns it off)")
+
+
+def use_compilation_cache(args: argparse.Namespace) -> str | None:
+    """Turn the persistent compilation cache on (or off, by the flag or the environment)
+    before the command compiles anything; its folder, or None when off."""
+    from ._compile_cache import enable_compilation_cache
+
+    return enable_compilation_cache(
+        enabled=False if getattr(args, "no_compilation_cache", False) else None)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(
         prog="fasjax", description="Robust FAS control of a planar quadrotor, in JAX.")
@@ -68,6 +92,7 @@ def build_parser() -> argparse.ArgumentParser:
             p.set_defaults(_missing=name)
             continue
         mod.add_arguments(p)
+        add_cache_option(p)
         p.set_defaults(_run=mod.run)
     return parser
 
@@ -93,6 +118,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         import jax
 
         jax.config.update("jax_enable_x64", True)
+    use_compilation_cache(args)
     try:
         return int(args._run(args) or 0)
     except (UsageError, ValueError, TypeError, FileNotFoundError, PermissionError) as exc:

@@ -81,3 +81,57 @@ def test_sweep_workers_inherit_the_cache_folder(tmp_path, monkeypatch):
     assert workers._worker_env(1, 2, -1)["JAX_COMPILATION_CACHE_DIR"] == str(tmp_path / "d")
     monkeypatch.setenv(_compile_cache.ENV_SWITCH, "0")
     assert workers._worker_env(1, 2, -1)[_compile_cache.ENV_SWITCH] == "0"
+
+
+CLI_SPEC = """
+name = "cache"
+samples = 4
+horizon = 0.05
+dt = 0.001
+seed = 3
+chunk_size = 4
+block = 4
+worst = 0
+controllers = ["fas"]
+[setup]
+disturbance = "paper"
+[families.sensor_noise]
+sigma = 1e-4
+"""
+
+
+def _cli_sweep(tmp_path, out: pathlib.Path, xdg: pathlib.Path, *extra: str) -> dict:
+    env = {k: v for k, v in os.environ.items()
+           if not k.startswith(("JAX_", "XLA_", "FASJAX_", "XDG_"))}
+    env.update(PYTHONPATH=str(ROOT), JAX_PLATFORMS="cpu", XDG_CACHE_HOME=str(xdg),
+               HOME=str(tmp_path / "home"))
+    spec = tmp_path / "spec.toml"
+    spec.write_text(CLI_SPEC)
+    subprocess.run([sys.executable, "-m", "fasjax", "sweep", str(spec), "--out", str(out),
+                    "--quiet", "--no-figures", "--workers", "1", *extra], env=env,
+                   capture_output=True, text=True, timeout=300, check=True)
+    (record,) = (out / "runs").glob("process-*.json")
+    return json.loads(record.read_text())
+
+
+def test_every_command_takes_the_switch():
+    from fasjax import cli
+
+    parser = cli.build_parser()
+    for name in cli.COMMANDS:
+        positional = ["x.toml"] if name == "sweep" else []
+        args = parser.parse_args([name, *positional, "--out", "o", "--no-compilation-cache"])
+        assert args.no_compilation_cache, name
+
+
+def test_the_cli_caches_by_default_and_a_second_run_loads_from_the_cache(tmp_path):
+    """``fasjax sweep`` twice: the second run's record shows cache hits; with
+    ``--no-compilation-cache`` no cache folder is made and nothing is loaded."""
+    xdg = tmp_path / "xdg"
+    first = _cli_sweep(tmp_path, tmp_path / "a", xdg)
+    assert any((xdg / "fasjax" / "jax").iterdir())
+    second = _cli_sweep(tmp_path, tmp_path / "b", xdg)
+    assert second["compile_cache_hits"] >= 1
+    assert second["compile_cache_hits"] > first["compile_cache_hits"]
+    off = _cli_sweep(tmp_path, tmp_path / "c", tmp_path / "xdg-off", "--no-compilation-cache")
+    assert off["compile_cache_hits"] == 0 and not (tmp_path / "xdg-off").exists()
