@@ -24,7 +24,9 @@ from ._pytree import pytree_dataclass
 class Disturbance(Protocol):
     """A time-varying disturbance: ``d(t)`` returns ``(d1, d2, d3)``."""
 
-    def __call__(self, t: Array) -> Array: ...
+    def __call__(self, t: Array) -> Array:
+        """``(d1, d2, d3)``, shape (3,), at the scalar time ``t`` (s)."""
+        ...
 
 
 @pytree_dataclass
@@ -68,7 +70,8 @@ class Bias:
 
 @pytree_dataclass
 class Step:
-    """Per-channel step ``d_i(t) = size_i`` for ``t >= onset_i`` (s), else 0."""
+    """Per-channel step ``d_i(t) = size_i`` for ``t >= onset_i`` (s), else 0; ``onset`` and
+    ``size`` of shape (3,) (or scalars)."""
 
     onset: ArrayLike
     size: ArrayLike
@@ -81,7 +84,8 @@ class Step:
 @pytree_dataclass
 class Gust:
     """Per-channel "1 - cos" gust: ``d_i = size_i/2 (1 - cos(2 pi (t - onset_i)/duration_i))``
-    for ``onset_i <= t <= onset_i + duration_i`` (s), else 0. It peaks at ``size_i``."""
+    for ``onset_i <= t <= onset_i + duration_i`` (s), else 0. It peaks at ``size_i``.
+    ``onset``, ``duration`` and ``size`` of shape (3,) (or scalars)."""
 
     onset: ArrayLike
     duration: ArrayLike
@@ -122,6 +126,30 @@ class SumOf:
         for term in self.terms[1:]:
             total = total + term(t)
         return total
+
+
+@pytree_dataclass
+class FourierSeries:
+    """Per-channel Fourier series on given frequencies:
+    ``d_i(t) = bias_i + sum_k (sin_ik sin(w_k t) + cos_ik cos(w_k t))``.
+
+    The search space of ``fasjax falsify`` (:mod:`fasjax.falsify`); any point of it is one.
+
+    Attributes:
+        frequencies: (K,) angular frequencies w_k in rad/s, shared by the three channels.
+        sin, cos: (3, K) coefficients of sin(w_k t), cos(w_k t): m/s^2 (d1, d2), rad/s^2 (d3).
+        bias: (3,) constant offsets, in the same units.
+    """
+
+    frequencies: ArrayLike
+    sin: ArrayLike
+    cos: ArrayLike
+    bias: ArrayLike
+
+    def __call__(self, t: Array) -> Array:
+        wt = jnp.asarray(self.frequencies) * t
+        terms = jnp.asarray(self.sin) * sin(wt) + jnp.asarray(self.cos) * cos(wt)
+        return jnp.asarray(self.bias) + jnp.sum(terms, axis=-1)
 
 
 def paper_disturbance(amplitude: float = 0.02, frequency: float = math.pi) -> Sinusoid:

@@ -7,7 +7,6 @@ from typing import Any
 
 import numpy as np
 
-from ._metrics import METRIC_DOCS
 from ._plant import INPUT_NAMES, STATE_NAMES
 
 _UNITS: dict[str, str] = {
@@ -101,7 +100,9 @@ class SimulationResult:
 
 def make_signals(time: np.ndarray, traj: dict[str, np.ndarray], reference: np.ndarray,
                  mass: float, inertia: float) -> dict[str, np.ndarray]:
-    """Named signals from the saved arrays of one trajectory."""
+    """Named signals, each of shape (N,), from the saved arrays of one trajectory: ``time``
+    (N,), ``traj["states"]`` (N, 6), ``traj["inputs"]`` and ``traj["inputs_raw"]`` (N, 2)
+    and optionally V_x, V_z, psi_x, psi_z, phi_x (N,); ``reference`` (N, 2)."""
     sig: dict[str, np.ndarray] = {}
     for i, name in enumerate(STATE_NAMES):
         sig[name] = traj["states"][:, i]
@@ -167,8 +168,3 @@ class BatchResult:
                          "p95": float(np.percentile(v, 95)), "p99": float(np.percentile(v, 99)),
                          "max": float(np.max(v)), "min": float(np.min(v))}
         return out
-
-
-def describe_metrics() -> dict[str, str]:
-    """The meaning and unit of every metric."""
-    return dict(METRIC_DOCS)

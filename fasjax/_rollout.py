@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Callable
-from typing import Any, NamedTuple
+from typing import Any, NamedTuple, TypeAlias, cast, overload
 
 import jax
 import jax.numpy as jnp
@@ -46,14 +46,18 @@ from ._plant import (
 )
 from ._pytree import pytree_dataclass
 from ._reference import reference_derivatives
+from .errors import ConfigError
 
 #: the state inside a step: stacked, shape (6,) per trajectory (the forward rollout and
 #: ``adjoint="checkpoint"``), or six separate rows (x, z, theta, xdot, zdot, thetadot;
 #: ``adjoint="stages"``, whose backward pass would otherwise transpose the slices of a stacked
-#: state into padded copies). RK4 and the plant take either; stacked measured 23 % faster
-#: forward in one process with two devices, rows 2x faster in the structured adjoint.
+#: state into padded copies). RK4 and the plant take either: the forward rollout is faster
+#: with the stacked state, the structured adjoint with rows.
 Rows = tuple[Array, ...]
 State = Array | Rows
+#: the commanded or applied inputs: stacked (2,), or the pair (u1, u2) that a controller's
+#: ``reverse_step`` may return
+Inputs: TypeAlias = "Array | tuple[Array, Array]"
 
 #: longest chunk of steps checkpointed together (reverse mode stores one carry per chunk)
 MAX_CHUNK = 32
@@ -126,9 +130,13 @@ class Options(NamedTuple):
             reverse mode with ``jax.checkpoint`` around each chunk of steps (the backward pass
             stores one carry per chunk instead of every stage's residuals; the forward pass
             pays nothing for it; forward mode works too). "stages": the discrete adjoint of
-            RK4 written out stage by stage (``fasjax._adjoint``), 2-2.5x faster in reverse
+            RK4 written out stage by stage (``fasjax._adjoint``), faster in reverse
             mode on a CPU; continuous control (``control_every = 0``) and ``save_every = 0``
             only, and reverse mode only (``jax.jvp``/``jax.jacfwd`` raise).
+        tail_start: the step at which the metrics' "tail" begins (``*_tail`` metrics: the
+            post-transient errors); -1 for the second half, ``n_steps // 2``.
+        smooth_p: > 0 adds the smooth maxima (``smooth_max_abs_ex_tail``, ...): power means
+            ``(mean |a|^p)^(1/p)`` of this exponent, for gradients of a peak.
     """
 
     n_steps: int
@@ -139,21 +147,28 @@ class Options(NamedTuple):
     block: int = 2048
     diagnostics_every: int = 1
     adjoint: str = "checkpoint"
+    tail_start: int = -1
+    smooth_p: float = 0.0
 
 
 ADJOINTS = ("checkpoint", "stages")
 
 
+def tail_start(opts: Options) -> int:
+    """The first step of the metrics' tail (the second half unless ``opts.tail_start``)."""
+    return opts.n_steps // 2 if opts.tail_start < 0 else opts.tail_start
+
+
 def check_adjoint(opts: Options) -> None:
     """Reject an ``adjoint`` option the rollout cannot honour (before compilation)."""
     if opts.adjoint not in ADJOINTS:
-        raise ValueError(f"adjoint must be one of {ADJOINTS}, got {opts.adjoint!r}")
+        raise ConfigError(f"adjoint must be one of {ADJOINTS}, got {opts.adjoint!r}")
     if opts.adjoint == "stages" and opts.control_every:
-        raise ValueError('adjoint="stages" needs continuous control (control_every = 0, '
-                         f'no control_period), got control_every = {opts.control_every}')
+        raise ConfigError('adjoint="stages" needs continuous control (control_every = 0, '
+                          f'no control_period), got control_every = {opts.control_every}')
     if opts.adjoint == "stages" and opts.save_every:
-        raise ValueError('adjoint="stages" keeps no trajectories: save_every must be 0, got '
-                         f'{opts.save_every}')
+        raise ConfigError('adjoint="stages" keeps no trajectories: save_every must be 0, got '
+                          f'{opts.save_every}')
 
 
 def chunk_length(opts: Options) -> int:
@@ -170,16 +185,16 @@ def chunk_length(opts: Options) -> int:
 
 
 class _Instant(NamedTuple):
-    u_raw: Array
-    u_app: Array
+    u_raw: Inputs
+    u_app: Inputs
     sdot: State
     cdot: Any
     valid: Array
 
 
 class _Hold(NamedTuple):
-    u_raw: Array
-    u_app: Array
+    u_raw: Inputs
+    u_app: Inputs
     valid: Array
 
 
@@ -195,19 +210,24 @@ def _tree_axpy(a: Array, x: Any, y: Any) -> Any:
     return jax.tree_util.tree_map(lambda xi, yi: yi + a * xi, x, y)
 
 
-def _applied(shared: Shared, u: Array | tuple[Array, Array], opts: Options
-             ) -> Array | tuple[Array, Array]:
+@overload
+def _applied(shared: Shared, u: Array, opts: Options) -> Array: ...
+@overload
+def _applied(shared: Shared, u: tuple[Array, Array], opts: Options) -> tuple[Array, Array]: ...
+
+
+def _applied(shared: Shared, u: Inputs, opts: Options) -> Inputs:
     """The applied inputs: the commanded ones (an array (2,) or the pair (u1, u2)), clipped
     to +-u_max where ``opts.saturate``."""
     if not opts.saturate:
         return u
     if isinstance(u, tuple):
-        return tuple(jnp.clip(v, -shared.u_max, shared.u_max) for v in u)
+        return (jnp.clip(u[0], -shared.u_max, shared.u_max),
+                jnp.clip(u[1], -shared.u_max, shared.u_max))
     return jnp.clip(u, -shared.u_max, shared.u_max)
 
 
-def _plant(shared: Shared, scen: Scenario, s: State, u_app: Array | tuple[Array, Array],
-           t: Array) -> State:
+def _plant(shared: Shared, scen: Scenario, s: State, u_app: Inputs, t: Array) -> State:
     """Closed-loop plant: commanded inputs -> rotor thrusts (nominal model) -> eq. (1), with
     the thrusts' sum and difference passed as the nominal model allocates them (m u1, J u2);
     the derivative comes as the state does, stacked or as rows."""
@@ -256,7 +276,7 @@ def _held_sensor(scen: Scenario, t: Array) -> Scenario:
 
 def _control(shared: Shared, scen: Scenario, s: State, c: Any, t: Array, ref: Array,
              opts: Options, rows: bool = False, reverse: bool = False
-             ) -> tuple[ControlOutput, Array]:
+             ) -> tuple[ControlOutput, Inputs]:
     """The controller's inputs at state ``s``. ``rows``: hand the controller the state's six
     rows themselves, not stacked, where it declares ``takes_rows`` and the state is measured
     exactly (``adjoint="stages"``: its backward pass then has no padded copies). ``reverse``:
@@ -280,10 +300,8 @@ def _command_valid(out: ControlOutput) -> Array:
     A non-finite command would make the RK4 result non-finite, which the failure test catches
     at the same step, so the outcome is unchanged. Testing the command itself (here for stage
     1, in :func:`_rk4_continuous` for stages 2-4) gives it a consumer outside the vector
-    field: without one, XLA's CPU compiler recomputed the control law inside the fused loops
-    of the plant's rows. Measured (B = 4096, 2e4 steps, two devices, a loss of the RMS errors
-    only): 0.97-1.00 s -> 0.70 s with stage 1 tested -> 0.62 s with all four; a loss that also
-    reads a peak input (which consumes stage 1's command anyway) 0.70 -> 0.65 s.
+    field: without one, XLA's CPU compiler would recompute the control law inside the fused
+    loops of the plant's rows (where a loss reads only the errors, nothing else consumes it).
     """
     if isinstance(out.u, tuple):
         return out.valid & jnp.isfinite(out.u[0]) & jnp.isfinite(out.u[1])
@@ -316,9 +334,9 @@ def _instant(shared: Shared, scen: Scenario, s: State, carry: _Carry, k: Array,
         return _tree_axpy(period, out.dstate, c), _Hold(out.u, u_app, _command_valid(out))
 
     if opts.control_every == 1:
-        # every step samples: no branch (an always-true lax.cond here once made XLA's CPU
-        # compiler fail); the barrier keeps the sample computed once, as a branch would,
-        # instead of fused into each of its consumers (forward mode was 20x slower)
+        # every step samples: no branch is needed; the barrier keeps the sample computed
+        # once, as a branch would, instead of fused into each of its consumers (which makes
+        # forward mode many times slower)
         c_next, hold = jax.lax.optimization_barrier(sample(carry.c))
     else:
         c_next, hold = jax.lax.cond(k % opts.control_every == 0, sample,
@@ -352,9 +370,10 @@ def _rk4_continuous(shared: Shared, scen: Scenario, s: State, c: Any, inst: _Ins
         ks.append(_continuous_field(shared, scen, point[0], point[1], t + _RK4_TIME[i] * h,
                                     ref_table[2 * k + _RK4_REF[i]], opts, rows))
     s_new, c_new = rk4_update((s, c), [(ki.sdot, ki.cdot) for ki in ks], h)
-    finite = jnp.all(jnp.isfinite(ks[1].u_raw))
+    # stages 2-4 call ``step``, whose inputs come stacked
+    finite = jnp.all(jnp.isfinite(cast(Array, ks[1].u_raw)))
     for ki in ks[2:]:
-        finite = finite & jnp.all(jnp.isfinite(ki.u_raw))
+        finite = finite & jnp.all(jnp.isfinite(cast(Array, ki.u_raw)))
     return s_new, c_new, finite
 
 
@@ -383,12 +402,13 @@ def _rk4(shared: Shared, scen: Scenario, s: State, c: Any, inst: _Instant, hold:
 def _record(shared: Shared, scen: Scenario, s: State, c: Any, t: Array, inst: _Instant,
             hold: _Hold, alive: Array, k: Array, opts: Options) -> dict[str, Array]:
     """What one instant contributes to the metrics: state, commanded input, alive flag, d2,
-    and (diagnostics) the true x'', x''', x'''' along the closed-loop flow with Assumption
-    2's term (:func:`_x_diagnostics`), at every ``diagnostics_every``-th step and at the
-    final time."""
+    and (diagnostics) the true x'', x''', x'''' along the closed-loop flow (forward-mode
+    autodiff of the vector field) with Assumption 2's term d1'' + (R1/cos^2 theta) d3
+    (:func:`_x_diagnostics`), at every ``diagnostics_every``-th step and at the final
+    time."""
     d = _disturbance(shared, scen)(t)
-    # the state as it comes, stacked or as rows: stacking the rows here had the stages
-    # adjoint's backward pass transpose the metrics' reads of it into padded copies
+    # the state as it comes, stacked or as rows: stacking the rows here would make the
+    # stages adjoint's backward pass transpose the metrics' reads of it into padded copies
     rec = {"s": s, "u_raw": _stacked(inst.u_raw),
            "alive": alive, "d2": d[1]}
     if opts.diagnostics == "basic":
@@ -523,8 +543,9 @@ def _chunk(shared: Shared, recs: dict[str, Array], t: Array, refs: Array, tail: 
     u_app = _applied(shared, recs["u_raw"], opts).T
     f1, f2 = thrusts_from_inputs(u_app.T, shared.nominal_mass, shared.nominal_inertia)
     diag = recs["diag"] if "diag" in recs else jnp.ones((L,), bool)
-    return Chunk(e_x=e_x, e_z=e_z, u_raw=u_raw, thrust_min=jnp.minimum(f1, f2), psi_x=psi_x,
-                 psi_z=recs["d2"], phi_x=phi_x, alive=recs["alive"], diag=diag, t=t, tail=tail)
+    return Chunk(e_x=e_x, e_z=e_z, theta=s[:, 2], u_raw=u_raw,
+                 thrust_min=jnp.minimum(f1, f2), psi_x=psi_x, psi_z=recs["d2"], phi_x=phi_x,
+                 alive=recs["alive"], diag=diag, t=t, tail=tail)
 
 
 def _saved(shared: Shared, recs: dict[str, Array], ch: Chunk, opts: Options) -> dict:
@@ -546,7 +567,7 @@ def _init(shared: Shared, scen: Scenario, opts: Options) -> tuple[_Carry, dict]:
     hold = _Hold(jnp.zeros(2, dtype), jnp.zeros(2, dtype), jnp.ones((), bool))
     carry = _Carry(tuple(s[i] for i in range(6)), c, hold, jnp.ones((), bool),
                    jnp.full((), jnp.inf, dtype))
-    return carry, init_accumulators(dtype)
+    return carry, init_accumulators(dtype, opts.smooth_p > 0)
 
 
 def _step(shared: Shared, scen: Scenario, carry: _Carry, k: Array, ref_table: Array,
@@ -579,8 +600,8 @@ def _advance(shared: Shared, carry: _Carry, valid: Array, hold: _Hold, s_new: St
     # reverse mode too.
     # Component by component: the state travels as six flat rows, and a where over the
     # stacked (6,) state makes vmap transpose it to (batch, 6) and back every step. The
-    # validity flag enters once, in ``ok``: applied to each row it had XLA recompute the
-    # law's singularity test (a cosine polynomial) in each of the six row updates.
+    # validity flag enters once, in ``ok``: applied to each row it would make XLA recompute
+    # the law's singularity test (a cosine polynomial) in each of the six row updates.
     rows = list(s_new)
     if alive is None:
         ok = valid & (jnp.abs(rows[2]) < shared.theta_limit)
@@ -620,7 +641,7 @@ def rollout_block(shared: Shared, scen: Scenario, ref_table: Array,
     """
     L = chunk_length(opts)
     n_chunks = opts.n_steps // L
-    half = opts.n_steps // 2
+    tail = tail_start(opts)
     dtype = scen.x0.dtype
     # batch-last carry: vmap with axis -1 for everything the scans carry
     # the per-trajectory parameters too: (..., batch), so that a disturbance's three
@@ -649,7 +670,7 @@ def rollout_block(shared: Shared, scen: Scenario, ref_table: Array,
 
     def chunk_of(r: dict, ks: Array, sh: Shared = shared, tbl: Array = ref_table) -> Chunk:
         """One trajectory's records r at instants ks (leading axis) as a metrics Chunk."""
-        return _chunk(sh, r, ks.astype(dtype) * sh.dt, tbl[2 * ks], ks >= half, opts)
+        return _chunk(sh, r, ks.astype(dtype) * sh.dt, tbl[2 * ks], ks >= tail, opts)
 
     def fold(acc: dict, recs: dict, ks: Array, sh: Shared = shared,
              tbl: Array = ref_table, diagnostics: str = opts.diagnostics,
@@ -658,7 +679,7 @@ def rollout_block(shared: Shared, scen: Scenario, ref_table: Array,
         of ``diagnostics``, or only its x-channel ones; the others are left as they are)."""
         def one(a: dict, r: dict) -> dict:
             return accumulate(a, chunk_of(r, ks, sh, tbl), sh.u_max, sh.cert, diagnostics,
-                              x_only, first)
+                              opts.smooth_p, x_only, first)
 
         axes = jax.tree_util.tree_map(lambda _: -1, recs)
         return jax.vmap(one, in_axes=(-1, axes), out_axes=-1)(acc, recs)
@@ -671,7 +692,7 @@ def rollout_block(shared: Shared, scen: Scenario, ref_table: Array,
 
     def step_and_fold(state: tuple, k: Array) -> tuple[tuple, dict]:
         # each step's record is folded at once: no per-chunk record buffers to write and
-        # read back (measured 1.4x faster than folding a chunk of 25 records at its end)
+        # read back, which costs more than folding every step
         c0, a = state
         sc = scen
         if opts.control_every == 0 and getattr(scen.sensor, "held", None) is not None:
@@ -748,7 +769,7 @@ def rollout_block(shared: Shared, scen: Scenario, ref_table: Array,
                         in_axes=(-1, -1), out_axes=-1)(scen, carry)
         last = jax.tree_util.tree_map(lambda a: a[None], last)
         acc = fold(acc, last, k_end)
-    metrics = jax.vmap(lambda a, al, tf: finalize(a, ~al, tf, opts.diagnostics),
+    metrics = jax.vmap(lambda a, al, tf: finalize(a, ~al, tf, opts.diagnostics, opts.smooth_p),
                        in_axes=(-1, -1, -1))(acc, carry.alive, carry.t_fail)
     if not opts.save_every:
         return metrics, {}
@@ -766,7 +787,6 @@ def _stages_rollout(shared: Shared, scen: Scenario, ref_table: Array, opts: Opti
     """The chunk scan for ``adjoint="stages"`` (batch-last block), the step cut into the
     pieces that ``fasjax._adjoint`` differentiates."""
     dtype = scen.x0.dtype
-    batched = dict(in_axes=-1, out_axes=-1)
 
     def folded(sh: Shared, tbl: Array, acc: dict, rec: dict, k: Array) -> dict:
         return fold(acc, jax.tree_util.tree_map(lambda x: x[None], rec), k[None], sh, tbl)
@@ -785,7 +805,7 @@ def _stages_rollout(shared: Shared, scen: Scenario, ref_table: Array, opts: Opti
             new = _advance(sh, c1, inst.valid & finite, c1.hold, s_new, c_new, t, opts)
             return new, rec
 
-        new, rec = jax.vmap(one, **batched)(sc, carry)
+        new, rec = jax.vmap(one, in_axes=-1, out_axes=-1)(sc, carry)  # batch-last
         return new, folded(sh, tbl, acc, rec, k)
 
     def glue(args: tuple, state: tuple, inst: _Instant, new: tuple, alive: Array,
@@ -800,7 +820,7 @@ def _stages_rollout(shared: Shared, scen: Scenario, ref_table: Array, opts: Opti
             return _advance(sh, c1, inst1.valid, c1.hold, new1[0], new1[1], t, opts,
                             alive=al), rec
 
-        nc, rec = jax.vmap(one, **batched)(sc, carry, inst, new, alive)
+        nc, rec = jax.vmap(one, in_axes=-1, out_axes=-1)(sc, carry, inst, new, alive)
         return nc, folded(sh, tbl, acc, rec, k)
 
     def instant(args: tuple, state: tuple, k: Array) -> _Instant:
@@ -811,7 +831,7 @@ def _stages_rollout(shared: Shared, scen: Scenario, ref_table: Array, opts: Opti
             return _continuous_field(sh, _held_sensor(sc1, t), c1.s, c1.c, t, tbl[2 * k],
                                      opts, rows=True)
 
-        return jax.vmap(one, **batched)(sc, state[0])
+        return jax.vmap(one, in_axes=-1, out_axes=-1)(sc, state[0])
 
     def stage(args: tuple, point: tuple, i: Array, k: Array) -> tuple:
         """One trajectory (``args``' scenario and ``point`` without the batch axis)."""
@@ -837,14 +857,15 @@ def _stages_rollout(shared: Shared, scen: Scenario, ref_table: Array, opts: Opti
     dt_leaf = next(i for i, leaf in enumerate(jax.tree_util.tree_leaves(args))
                    if leaf is shared.dt)
     # the positions x, z enter the closed loop only through the tracking errors (the plant's
-    # field does not depend on them): their cotangents are short sums, not kept (one pinned
-    # core, B = 2048, 5000 steps: gradient 0.694 -> 0.683 s; two devices 3.31 -> 3.26 s)
+    # field does not depend on them): their cotangents are short sums, cheaper recomputed
+    # than kept
     return stages_scan(args, axes, StepParts(parts, glue, stage, instant, short_rows=(0, 1)),
                        dt_leaf, run)
 
 
 def reference_table(reference: Any, dt: Array, n_steps: int, dtype: Any) -> Array:
-    """Reference derivatives at every RK4 stage time j dt/2, j = 0..2 n_steps: (2n+1, 2, 5)."""
+    """Reference derivatives at every RK4 stage time j dt/2, j = 0..2 n_steps: shape
+    (2 n_steps + 1, 2, 5)."""
     times = jnp.arange(2 * n_steps + 1, dtype=dtype) * (0.5 * dt)
     return jax.vmap(lambda t: reference_derivatives(reference, t))(times).astype(dtype)
 
@@ -872,8 +893,6 @@ def _run(shared: Shared, scen: Scenario, opts: Options,
             # evaluation hoists what depends only on the step index (reference rows, a shared
             # disturbance) out of the map as loop-invariant, into a scan of its own whose
             # ~60 scalars per step are stored and read back, each by a kernel of its own
-            # (the stages adjoint's forward sweep: 0.39 -> 0.29 s, B = 2048, 1e4 steps, one
-            # core, against a forward rollout of 0.27 s)
             outs = [rollout_block(sh, jax.tree_util.tree_map(lambda a, b=b: a[b], sc), table,
                                   opts) for b in range(n_blocks)]
             out = jax.tree_util.tree_map(lambda *a: jnp.stack(a), *outs)
@@ -898,10 +917,9 @@ def _run(shared: Shared, scen: Scenario, opts: Options,
 #: denominator, one more rounding), with NaNs, infinities and library functions honoured (the
 #: failure checks compare against NaN); and 512-bit vectors where the CPU has them (LLVM's
 #: default is 256, a hedge against the clock drop of early AVX-512 parts; it is only a
-#: preference, so CPUs without AVX-512 keep their widest vectors). Measured on this 2-core
-#: AVX-512 host, B = 10^4, 20 s: 8.3e7 -> 9.6e7 trajectory-steps/s, of which 512-bit vectors
-#: about +12 % and reciprocals about +3 %; with per-trajectory disturbances the default
-#: options leave XLA's CPU code about 3x slower. Other backends ignore the xla_cpu_* options.
+#: preference, so CPUs without AVX-512 keep their widest vectors). Both make the rollout
+#: faster on an AVX-512 CPU, and XLA's default options leave its CPU code markedly slower,
+#: most of all with per-trajectory disturbances. Other backends ignore the xla_cpu_* options.
 CPU_COMPILER_OPTIONS: dict[str, bool | int] = {
     "xla_cpu_enable_fast_math": True,
     "xla_cpu_fast_math_honor_nans": True,

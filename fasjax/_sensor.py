@@ -211,7 +211,8 @@ class SensorNoise:
         return standard_normals(self.key, self.index(t))
 
     def measure(self, state: Array, t: Array) -> Array:
-        """The measured state at time ``t`` (s): ``state + sigma * n_k``."""
+        """The measured state (6,): the true ``state`` (6,) plus this sample period's noise
+        at the scalar time ``t`` (s), ``state + sigma * n_k``."""
         noise = jnp.stack(self.normals(t)).astype(state.dtype)
         return state + jnp.asarray(self.sigma, state.dtype) * noise
 

@@ -3,19 +3,22 @@
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import Any, cast
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 from jax import Array
 
-from ._config import Config, controller_from_gains, design
-from ._gains import FASGains
+from ._budget import MAX_STEPS
+from ._config import Config
+from ._controller import controller_from_gains
+from ._gains import FASGains, design
 from ._metrics import DIAGNOSTICS, Certificate
 from ._plant import PlantParams
 from ._results import BatchResult, SimulationResult, make_signals
 from ._rollout import Options, Scenario, Shared, no_disturbance_if_none, run_batch
+from .errors import ConfigError, ConfigTypeError
 
 
 def default_dtype() -> Any:
@@ -29,10 +32,10 @@ def resolve_dtype(x0: Any, dtype: Any = None) -> Any:
     if dtype is not None:
         dt = np.dtype(dtype)
         if dt not in (np.float32, np.float64):
-            raise ValueError(f"dtype must be float32 or float64, got {dtype!r}")
+            raise ConfigError(f"dtype must be float32 or float64, got {dtype!r}")
         if dt == np.float64 and default_dtype() != np.float64:
-            raise ValueError("dtype=float64 needs jax_enable_x64: call "
-                             "jax.config.update('jax_enable_x64', True) first")
+            raise ConfigError("dtype=float64 needs jax_enable_x64: call "
+                              "jax.config.update('jax_enable_x64', True) first")
         return dt
     a = np.asarray(x0)
     if default_dtype() == np.float64 and a.dtype == np.float64:
@@ -47,10 +50,9 @@ def cast_tree(tree: Any, dtype: Any) -> Any:
             return leaf
         if isinstance(leaf, float | int):
             return jnp.asarray(leaf, dtype)
-        a = leaf if isinstance(leaf, jax.Array | jax.core.Tracer) else np.asarray(leaf)
+        a = leaf if isinstance(leaf, jax.Array) else np.asarray(leaf)
         if jnp.issubdtype(a.dtype, jnp.floating):
-            return jnp.asarray(a, dtype) if isinstance(a, jax.core.Tracer | jax.Array) \
-                else np.asarray(a, dtype)
+            return jnp.asarray(a, dtype) if isinstance(a, jax.Array) else np.asarray(a, dtype)
         return a
     return jax.tree_util.tree_map(cast, tree)
 
@@ -60,10 +62,15 @@ def steps_for(t_final: Any, dt: Any, *, name: str = "t_final") -> int:
     integer multiple."""
     dt = _finite_positive("dt", dt)
     t_final = _finite_positive(name, t_final)
-    n = round(t_final / dt)
+    ratio = t_final / dt
+    if not ratio <= MAX_STEPS:  # also an overflow to inf
+        raise ConfigError(f"{name} = {t_final:g} s is {ratio:.3g} steps of dt = {dt:g} s; a "
+                          f"trajectory takes at most {MAX_STEPS} steps (the rollout counts "
+                          "them in 32-bit integers)")
+    n = round(ratio)
     if n < 1 or abs(n * dt - t_final) > 1e-9 * max(1.0, t_final):
-        raise ValueError(f"{name} = {t_final} must be a positive integer multiple of dt = {dt} "
-                         f"(nearest: {max(n, 1) * dt:g})")
+        raise ConfigError(f"{name} = {t_final} must be a positive integer multiple of dt = {dt} "
+                          f"(nearest: {max(n, 1) * dt:g})")
     return n
 
 
@@ -71,9 +78,9 @@ def _finite_positive(name: str, value: Any) -> float:
     try:
         v = float(value)
     except (TypeError, ValueError):
-        raise TypeError(f"{name} must be a real number, got {value!r}") from None
+        raise ConfigTypeError(f"{name} must be a real number, got {value!r}") from None
     if not (math.isfinite(v) and v > 0):
-        raise ValueError(f"{name} must be finite and > 0, got {value!r}")
+        raise ConfigError(f"{name} must be finite and > 0, got {value!r}")
     return v
 
 
@@ -87,17 +94,18 @@ def control_steps(cfg: Config, dt: float) -> int:
 def check_initial_states(x0s: np.ndarray, theta_limit: float, name: str = "x0") -> None:
     """Raise ValueError for a non-finite entry or |theta0| >= theta_limit (< pi/2)."""
     if x0s.shape[-1:] != (6,):
-        raise ValueError(f"{name} must have 6 entries per state (x, z, theta, xdot, zdot, "
-                         f"thetadot), got shape {x0s.shape}")
+        raise ConfigError(f"{name} must have 6 entries per state (x, z, theta, xdot, zdot, "
+                          f"thetadot), got shape {x0s.shape}")
     bad = ~np.all(np.isfinite(x0s), axis=-1)
     if np.any(bad):
         idx = np.argwhere(np.atleast_1d(bad))[0].tolist()
-        raise ValueError(f"{name} must be finite; entry {idx} is {x0s[tuple(idx)] if idx else x0s}")
+        raise ConfigError(f"{name} must be finite; entry {idx} is "
+                          f"{x0s[tuple(idx)] if idx else x0s}")
     theta = np.abs(x0s[..., 2])
     if np.any(theta >= theta_limit):
         worst = float(np.max(theta))
-        raise ValueError(f"{name}: |theta0| = {worst:g} rad must be < theta_limit = "
-                         f"{theta_limit:g} rad (< pi/2, Assumption 2)")
+        raise ConfigError(f"{name}: |theta0| = {worst:g} rad must be < theta_limit = "
+                          f"{theta_limit:g} rad (< pi/2, Assumption 2)")
 
 
 def make_shared(cfg: Config, dt: Any, *, gains: FASGains | None = None,
@@ -111,22 +119,31 @@ def make_shared(cfg: Config, dt: Any, *, gains: FASGains | None = None,
     """
     gains = design(cfg) if gains is None else gains
     ctrl = controller_from_gains(cfg, gains) if controller is None else controller
-    cert = Certificate(P_x=gains.x.P, P_z=gains.z.P, mu=gains.mu, epsilon=gains.epsilon)
+    cert = Certificate(P_x=gains.x.P, P_z=gains.z.P, mu=gains.mu, epsilon_x=gains.x.epsilon,
+                       epsilon_z=gains.z.epsilon)
+    # Python and NumPy leaves become NumPy arrays, JAX arrays and tracers (a traced step h)
+    # pass through; all are cast below to the rollout's dtype (what the traced code sees)
+    def leaf(v: Any) -> Array:
+        return v if isinstance(v, jax.Array) else cast(Array, np.asarray(v))
+
     shared = Shared(controller=ctrl, reference=cfg.reference,
                     disturbance=no_disturbance_if_none(cfg.disturbance), plant=cfg.true_plant,
-                    nominal_mass=cfg.mass,
-                    nominal_inertia=cfg.inertia, u_max=np.asarray(cfg.u_max), cert=cert,
-                    K_x=gains.x.K, dt=dt, theta_limit=cfg.theta_limit,
-                    divergence_limit=cfg.divergence_limit)
-    return cast_tree(shared, dtype)
+                    nominal_mass=leaf(cfg.mass), nominal_inertia=leaf(cfg.inertia),
+                    u_max=leaf(cfg.u_max), cert=cert, K_x=gains.x.K, dt=leaf(dt),
+                    theta_limit=leaf(cfg.theta_limit),
+                    divergence_limit=leaf(cfg.divergence_limit))
+    shared = cast_tree(shared, dtype)
+    if cfg.disturbance is not None:
+        _check_disturbance_shape(shared.disturbance, None, np.dtype(dtype))
+    return shared
 
 
 def _batch_size_of(tree: Any, name: str, batch: int) -> None:
     for leaf in jax.tree_util.tree_leaves(tree):
         shape = np.shape(leaf)
         if not shape or shape[0] != batch:
-            raise ValueError(f"{name}: every array must have a leading batch axis of length "
-                             f"{batch} (the number of initial states), found shape {shape}")
+            raise ConfigError(f"{name}: every array must have a leading batch axis of length "
+                              f"{batch} (the number of initial states), found shape {shape}")
 
 
 def make_scenarios(cfg: Config, x0s: Any, disturbances: Any = None, *, plants: Any = None,
@@ -143,34 +160,65 @@ def make_scenarios(cfg: Config, x0s: Any, disturbances: Any = None, *, plants: A
     """
     x0s = np.asarray(x0s, dtype=float)
     if x0s.ndim != 2 or x0s.shape[1] != 6:
-        raise ValueError(f"x0s must have shape (B, 6), got {x0s.shape}")
+        raise ConfigError(f"x0s must have shape (B, 6), got {x0s.shape}")
     batch = x0s.shape[0]
     if batch < 1:
-        raise ValueError("x0s must hold at least one initial state")
+        raise ConfigError("x0s must hold at least one initial state")
     check_initial_states(x0s, cfg.theta_limit, "x0s")
 
     dist = None
     if disturbances is not None:
         if not callable(disturbances):
-            raise TypeError(f"disturbances must be a callable disturbance pytree, got "
-                            f"{type(disturbances).__name__}")
+            raise ConfigTypeError(f"disturbances must be a callable disturbance pytree, got "
+                                  f"{type(disturbances).__name__}")
         _batch_size_of(disturbances, "disturbances", batch)
         dist = disturbances
     plant = None
     if plants is not None:
         if not isinstance(plants, PlantParams):
-            raise TypeError(f"plants must be a fasjax.PlantParams, got {type(plants).__name__}")
+            raise ConfigTypeError(f"plants must be a fasjax.PlantParams, got "
+                                  f"{type(plants).__name__}")
         plant = jax.tree_util.tree_map(
             lambda a: np.broadcast_to(np.asarray(a), (batch,)) if np.ndim(a) == 0 else a, plants)
         _batch_size_of(plant, "plants", batch)
         for name in ("mass", "inertia", "gravity"):
             vals = getattr(plant, name)
-            if not isinstance(vals, jax.core.Tracer) and not np.all(np.asarray(vals) > 0):
-                raise ValueError(f"plants.{name} must be > 0 everywhere")
+            if not isinstance(vals, jax.Array) and not np.all(np.asarray(vals) > 0):
+                raise ConfigError(f"plants.{name} must be > 0 everywhere")
     if sensors is not None:
         _batch_size_of(sensors, "sensors", batch)
-    scen = Scenario(x0=x0s, disturbance=dist, plant=plant, sensor=sensors)
-    return cast_tree(scen, dtype)
+    scen = cast_tree(Scenario(x0=x0s, disturbance=dist, plant=plant, sensor=sensors), dtype)
+    if scen.disturbance is not None:
+        _check_disturbance_shape(scen.disturbance, batch, np.dtype(dtype))
+    return scen
+
+
+def _check_disturbance_shape(dist: Any, batch: int | None, dtype: Any) -> None:
+    """``d(t)`` of every trajectory (a batch of ``batch``; None: ``cfg.disturbance``, one
+    for all) must be the 3 values (d1, d2, d3): traced once (no computation), so that a
+    mis-shaped leaf is named here rather than deep in the rollout."""
+    name = "cfg.disturbance" if batch is None else "disturbances"
+
+    def one(d: Any) -> Array:
+        return jnp.asarray(d(jnp.zeros((), dtype)))
+
+    try:
+        if batch is None:  # any callable (a plain function too), its arrays as constants
+            out = jax.eval_shape(lambda: one(dist))
+        else:
+            out = jax.eval_shape(jax.vmap(one), dist)
+    except (TypeError, ValueError, IndexError) as exc:
+        reason = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        shapes = [np.shape(a) for a in jax.tree_util.tree_leaves(dist)]
+        axis = "" if batch is None else f"the batch axis {batch} first, then "
+        raise ConfigError(f"{name}: d(t) of one trajectory cannot be evaluated with leaves of "
+                          f"shapes {shapes} ({reason}); each leaf needs {axis}the shape the "
+                          "disturbance's fields document") from None
+    expected = (3,) if batch is None else (batch, 3)
+    if getattr(out, "shape", None) != expected:
+        got = tuple(getattr(out, "shape", ()))[0 if batch is None else 1:]
+        raise ConfigError(f"{name}: d(t) of one trajectory must be the 3 values (d1, d2, d3), "
+                          f"got shape {got}")
 
 
 def pad_batch(scen: Scenario, multiple: int) -> tuple[Scenario, int]:
@@ -203,6 +251,9 @@ def rollout(shared: Shared, scen: Scenario, options: Options,
     """Batched rollout (differentiable): ``(metrics, trajectories)`` as JAX arrays, each
     with the batch of ``scen`` as leading axis. Pads to whole blocks on every device."""
     devices = tuple(jax.local_devices()) if devices is None else tuple(devices)
+    if not devices:
+        raise ConfigError("devices must name at least one device (None: all local devices), "
+                          "got none")
     batch = scen.x0.shape[0]
     block = block_size(-(-batch // len(devices)), options.block)
     opts = options._replace(block=block)
@@ -213,28 +264,34 @@ def rollout(shared: Shared, scen: Scenario, options: Options,
 
 
 def _options(cfg: Config, dt: float, t_final: float, save_every: int, diagnostics: str,
-             block: int, keep: bool, diagnostics_every: int = 1) -> Options:
+             block: int, keep: bool, diagnostics_every: int = 1,
+             t_settle: float | None = None) -> Options:
     n = steps_for(t_final, dt)
+    tail = -1
+    if t_settle is not None:
+        tail = steps_for(t_settle, dt, name="t_settle")
+        if tail >= n:
+            raise ConfigError(f"t_settle = {t_settle} s must be below t_final = {t_final} s")
     if diagnostics not in DIAGNOSTICS:
-        raise ValueError(f"diagnostics must be one of {DIAGNOSTICS}, got {diagnostics!r}")
+        raise ConfigError(f"diagnostics must be one of {DIAGNOSTICS}, got {diagnostics!r}")
     if not isinstance(save_every, int | np.integer) or save_every < 1:
-        raise ValueError(f"save_every must be a positive integer, got {save_every!r}")
+        raise ConfigError(f"save_every must be a positive integer, got {save_every!r}")
     if keep and n % save_every:
-        raise ValueError(f"save_every = {save_every} must divide the number of steps {n}")
+        raise ConfigError(f"save_every = {save_every} must divide the number of steps {n}")
     if not isinstance(block, int | np.integer) or block < 1:
-        raise ValueError(f"block must be a positive integer, got {block!r}")
+        raise ConfigError(f"block must be a positive integer, got {block!r}")
     if not isinstance(diagnostics_every, int | np.integer) or diagnostics_every < 1:
-        raise ValueError(f"diagnostics_every must be a positive integer, got "
-                         f"{diagnostics_every!r}")
+        raise ConfigError(f"diagnostics_every must be a positive integer, got "
+                          f"{diagnostics_every!r}")
     return Options(n_steps=n, save_every=int(save_every) if keep else 0,
                    control_every=control_steps(cfg, dt), saturate=cfg.saturate,
                    diagnostics=diagnostics, block=int(block),
-                   diagnostics_every=int(diagnostics_every))
+                   diagnostics_every=int(diagnostics_every), tail_start=tail)
 
 
 def simulate(cfg: Config, x0: Any, t_final: float = 20.0, dt: float = 1e-3, *,
              save_every: int = 1, controller: Any = None, diagnostics: str = "full",
-             dtype: Any = None) -> SimulationResult:
+             dtype: Any = None, t_settle: float | None = None) -> SimulationResult:
     """Simulate one closed-loop trajectory from ``x0`` (6,) over ``[0, t_final]`` s.
 
     Args:
@@ -250,13 +307,16 @@ def simulate(cfg: Config, x0: Any, t_final: float = 20.0, dt: float = 1e-3, *,
             rather than one step at a time: the same values, at a fraction of the cost
             for a single trajectory.
         dtype: float32 or float64 (default: float64 only if x64 is on and x0 is float64).
+        t_settle: s, where the ``*_tail`` metrics' post-transient window begins (default:
+            half the horizon).
     """
     x0a = np.asarray(x0, dtype=float)
     if x0a.shape != (6,):
-        raise ValueError(f"x0 must have shape (6,), got {x0a.shape}")
+        raise ConfigError(f"x0 must have shape (6,), got {x0a.shape}")
     check_initial_states(x0a, cfg.theta_limit)
     dtype = resolve_dtype(x0, dtype)
-    opts = _options(cfg, dt, t_final, save_every, diagnostics, 1, keep=True)
+    opts = _options(cfg, dt, t_final, save_every, diagnostics, 1, keep=True,
+                    t_settle=t_settle)
     shared = make_shared(cfg, dt, controller=controller, dtype=dtype)
     scen = make_scenarios(cfg, x0a[None], dtype=dtype)
     metrics, traj = rollout(shared, scen, opts, devices=(jax.local_devices()[0],))
@@ -287,7 +347,8 @@ def simulate_batch(cfg: Config, x0s: Any, disturbances: Any = None, *, t_final: 
                    dt: float = 1e-3, plants: Any = None, sensors: Any = None,
                    controller: Any = None, metrics_only: bool = True, save_every: int = 1,
                    diagnostics: str = "lyapunov", diagnostics_every: int | None = None,
-                   block: int = 2048, devices: Any = None, dtype: Any = None) -> BatchResult:
+                   block: int = 2048, devices: Any = None, dtype: Any = None,
+                   t_settle: float | None = None) -> BatchResult:
     """Simulate a batch of closed loops, one per row of ``x0s`` (B, 6).
 
     The batch is sharded over ``devices`` (default: all local devices; on the CPU set
@@ -311,6 +372,8 @@ def simulate_batch(cfg: Config, x0s: Any, disturbances: Any = None, *, t_final: 
             grid, so a peak between two of its instants is seen at the nearer instants only
             (a lower bound of the every-step maximum, which ``diagnostics_every=1`` gives).
             Every other metric uses every step.
+        t_settle: s, where the ``*_tail`` metrics' post-transient window begins (default:
+            half the horizon).
     """
     x0a = np.asarray(x0s, dtype=float)
     dtype = resolve_dtype(x0s, dtype)
@@ -319,7 +382,7 @@ def simulate_batch(cfg: Config, x0s: Any, disturbances: Any = None, *, t_final: 
             save_every, int | np.integer) else math.gcd(DEFAULT_DIAGNOSTICS_EVERY,
                                                           max(int(save_every), 1))
     opts = _options(cfg, dt, t_final, save_every, diagnostics, block, keep=not metrics_only,
-                    diagnostics_every=diagnostics_every)
+                    diagnostics_every=diagnostics_every, t_settle=t_settle)
     shared = make_shared(cfg, dt, controller=controller, dtype=dtype)
     scen = make_scenarios(cfg, x0a, disturbances, plants=plants, sensors=sensors, dtype=dtype)
     metrics, traj = rollout(shared, scen, opts, devices=devices)

@@ -118,9 +118,9 @@ def test_every_command_takes_the_switch():
     from fasjax import cli
 
     parser = cli.build_parser()
+    assert {"reproduce", "sweep", "tune", "compare", "falsify"} <= set(cli.COMMANDS)
     for name in cli.COMMANDS:
-        positional = ["x.toml"] if name == "sweep" else []
-        args = parser.parse_args([name, *positional, "--out", "o", "--no-compilation-cache"])
+        args = parser.parse_args([name, "x.toml", "--out", "o", "--no-compilation-cache"])
         assert args.no_compilation_cache, name
 
 

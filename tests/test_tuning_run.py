@@ -18,6 +18,8 @@ from tuning import baseline, checkpoint, optimize
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = """
+[params]
+per_channel_epsilon = false
 [simulation]
 t_final = 0.2
 [train]
@@ -46,7 +48,7 @@ def _env(cache: Path) -> dict:
 
 def _cli(spec: Path, out: Path, env: dict, *extra: str) -> subprocess.Popen:
     return subprocess.Popen([sys.executable, "-m", "fasjax", "tune", str(spec), "--out",
-                             str(out), "--no-progress", *extra], cwd=ROOT, env=env,
+                             str(out), "--quiet", *extra], cwd=ROOT, env=env,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
@@ -149,13 +151,32 @@ def test_rejected_step_keeps_theta_and_optimiser_state_and_halves_the_step(tiny_
         prob.theta0)[0]
 
 
+def test_one_non_finite_loss_after_a_step_sends_theta_back_to_the_best_point(tiny_problem,
+                                                                             tmp_path):
+    count = {"n": 0}
+    seen: list[np.ndarray] = []
+
+    def f(th):
+        count["n"] += 1
+        seen.append(np.array(th))
+        return float("nan") if count["n"] == 6 else float(np.sum(th ** 2))
+
+    prob = _fake(tiny_problem, f, lambda th: 2 * th)
+    state = optimize.train(prob, tmp_path, progress=False, log=lambda s: None)
+    # the sixth evaluation (iteration 5's theta) failed: the seventh is at iteration 4's theta
+    np.testing.assert_array_equal(seen[6], seen[4])
+    assert state.stop_reason == "iterations" and len(state.history["loss"]) == \
+        prob.spec.optimizer.iterations
+    assert state.best_loss < float(np.sum(prob.theta0 ** 2))
+
+
 def test_nan_loss_stops_naming_the_iteration_and_keeps_the_last_checkpoint(tiny_problem,
                                                                            tmp_path):
     count = {"n": 0}
 
-    def f(th):
+    def f(th):  # non-finite from the sixth evaluation on: the retreat cannot help
         count["n"] += 1
-        return float("nan") if count["n"] == 6 else float(np.sum(th ** 2))
+        return float("nan") if count["n"] >= 6 else float(np.sum(th ** 2))
 
     prob = _fake(tiny_problem, f, lambda th: 2 * th)
     with pytest.raises(optimize.NonFiniteError,
@@ -228,3 +249,32 @@ def test_baseline_cache_replays_an_interrupted_search(tmp_path, method):
     np.testing.assert_array_equal(best, best_ref)
     assert trace == trace_ref and len(trace) == 20
     assert min(trace) < trace[0]  # the search makes progress on a quadratic
+
+
+def test_tuning_figures_and_comparison_pass_the_checks(tmp_path, monkeypatch):
+    from _figures import check_figures
+    from _outputs import check_summary
+
+    from tuning import plots
+
+    drawn = {}
+    save_all = plots.save_all
+
+    def keep(out, history, curves):  # the data the run draws, for the same functions
+        drawn.update(history=history, curves=curves)
+        return save_all(out, history, curves)
+
+    monkeypatch.setattr(plots, "save_all", keep)
+
+    spec = tuning.spec_from_dict({
+        "params": {"per_channel_epsilon": False}, "simulation": {"t_final": 0.2},
+        "train": {"batch": 2}, "test": {"batch": 2, "section5": False},
+        "optimizer": {"iterations": 3, "patience": 0}, "checkpoint": {"every": 3},
+        "baseline": {"methods": ["random_search"], "budget_factor": 0.5}})
+    result = tuning.tune(spec, tmp_path, progress=False, log=lambda s: None)
+    doc = check_summary(tmp_path / "comparison.json", "tune_comparison")
+    assert doc["format"] == "fasjax-tune-comparison/1" and doc["verdict"] == result.verdict
+    figs = plots.make_figures(drawn["history"], drawn["curves"])
+    assert set(figs) == {"loss.png", "eigenvalues.png", "baseline.png"}
+    assert all((tmp_path / name).exists() for name in figs)
+    check_figures(figs)

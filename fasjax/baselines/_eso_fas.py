@@ -14,8 +14,8 @@ with three changes:
   sigma_x`` (order 4: x', x'', x''', sigma_x), where ``b_x`` is the x'''' the law predicts
   from eq. (12) (or (16)) and sigma_x lumps d1'', the d3 term of eq. (21) and every model or
   estimation error. The law uses them: ``R1 = (eq. 7) - sigma_z``, ``Delta x'', Delta x'''``
-  from the x-ESO (so d1 and d1' enter, unlike the model-based FAS law, ``paper-notes`` item 6),
-  and the designed ``v`` minus ``sigma_x``.
+  from the x-ESO (so d1 and d1' enter, unlike the model-based FAS law,
+  ``docs/paper-notes.md`` item 6), and the designed ``v`` minus ``sigma_x``.
 * **No compensator by default**: the observers take the robust term's place, so the FAS rows
   are the Lemma 2 gains A (``use_compensator=True`` keeps the compensated rows K).
 
@@ -26,13 +26,13 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Any, NamedTuple
+from typing import Any, NamedTuple, cast
 
 import jax.numpy as jnp
 import numpy as np
 from jax import Array
 
-from .._config import Config, design
+from .._config import Config
 from .._controller import (
     ControlOutput,
     r1_derivatives_eq17,
@@ -45,9 +45,10 @@ from .._controller import (
     x_dddot_eq11,
     x_ddot_eq10,
 )
-from .._gains import FASGains
+from .._gains import FASGains, design
 from .._pytree import pytree_dataclass, static
 from .._reference import reference_derivatives
+from ..errors import ConfigError, ConfigTypeError
 from ._linearise import check_hover_stability
 from ._observer import bandwidth_gains, check_bandwidth, eso
 
@@ -59,7 +60,7 @@ DEFAULT_DERIVATIVE_BANDWIDTH = 200.0
 
 
 def theta_ddot_eq12(v: Array, R2: Array, u1_ddot: Array, R1: Array, sin_t: Array) -> Array:
-    """Eq. (12) solved for the pitch acceleration with u1'' given (rad/s^2).
+    """Eq. (12) solved for the pitch acceleration with u1'' given (rad/s^2), elementwise.
 
     ``x'''' = sin(theta) u1'' + R2 + theta'' u1 cos(theta)`` (d = 0) set to ``v``, with
     ``u1 cos(theta) = R1`` (eq. 6): ``theta'' = (v - R2 - sin(theta) u1'') / R1``. Unlike eq.
@@ -90,11 +91,11 @@ class EsoFasParams:
         for name in ("bandwidth", "derivative_bandwidth"):
             object.__setattr__(self, name, check_bandwidth(name, getattr(self, name)))
         if self.derivatives not in DERIVATIVE_SOURCES:
-            raise ValueError(f"derivatives must be one of {DERIVATIVE_SOURCES}, got "
-                             f"{self.derivatives!r}")
+            raise ConfigError(f"derivatives must be one of {DERIVATIVE_SOURCES}, got "
+                              f"{self.derivatives!r}")
         for name in ("estimate_disturbance", "use_compensator"):
             if not isinstance(getattr(self, name), bool | np.bool_):
-                raise TypeError(f"{name} must be True or False, got {getattr(self, name)!r}")
+                raise ConfigTypeError(f"{name} must be True or False, got {getattr(self, name)!r}")
 
     def replace(self, **changes: Any) -> EsoFasParams:
         """A validated copy with ``changes`` applied."""
@@ -129,14 +130,15 @@ class EsoFasController:
     l_x: Array
     l_z: Array
     l_chain: Array
-    derivatives: str = static("u1")
-    estimate_disturbance: bool = static(True)
-    cos_min: float = static(0.0)
-    r1_min: float = static(0.0)
+    derivatives: str = static(default="u1")
+    estimate_disturbance: bool = static(default=True)
+    cos_min: float = static(default=0.0)
+    r1_min: float = static(default=0.0)
 
     def init(self, y0: Array, t0: Array) -> EsoState:
-        """Velocities from the measurement, x'' and x''' from the nominal model with u1' = 0,
-        zero disturbance estimates, the chain at the law's u1 (or R1) with zero rates."""
+        """Velocities from the measurement ``y0`` (6,), x'' and x''' from the nominal model
+        with u1' = 0, zero disturbance estimates, the chain at the law's u1 (or R1) with zero
+        rates: x (4,), z (2,), chain (3,) or (0,)."""
         dtype = jnp.result_type(y0)
         zr = reference_derivatives(self.reference, jnp.asarray(t0, dtype)).astype(dtype)[1]
         R1 = r1_eq7(self.gravity, zr, (y0[1] - zr[0], y0[4] - zr[1]), self.Kz)
@@ -151,13 +153,16 @@ class EsoFasController:
         return EsoState(x=x, z=jnp.stack([y0[4], zero]), chain=chain)
 
     def hover_state(self) -> EsoState:
-        """Observer states at hover on a zero reference (u1 = R1 = g)."""
+        """Observer states at hover on a zero reference (u1 = R1 = g), as NumPy arrays
+        (typed as the JAX arrays they become once traced): x (4,), z (2,), chain (3,) or
+        (0,)."""
         chain = np.zeros(0) if self.derivatives == "model" else \
             np.array([float(self.gravity), 0.0, 0.0])
-        return EsoState(x=np.zeros(4), z=np.zeros(2), chain=chain)
+        return EsoState(x=cast(Array, np.zeros(4)), z=cast(Array, np.zeros(2)),
+                        chain=cast(Array, chain))
 
     def estimates(self, cstate: EsoState) -> dict[str, Array]:
-        """The observers' estimates by name (SI units)."""
+        """The observers' estimates by name (SI units), each a scalar per trajectory."""
         out = {"x_ddot": cstate.x[1], "x_dddot": cstate.x[2], "sigma_x": cstate.x[3],
                "sigma_z": cstate.z[1]}
         if self.derivatives != "model":
@@ -167,7 +172,8 @@ class EsoFasController:
         return out
 
     def step(self, cstate: EsoState, y: Array, t: Array, ref: Array) -> ControlOutput:
-        """Inputs (u1 m/s^2, u2 rad/s^2) and the observers' rates at measured state ``y``."""
+        """Inputs (u1 m/s^2, u2 rad/s^2), stacked (2,), and the observers' rates at measured
+        state ``y`` (6,), time ``t`` and reference ``ref`` (2, 5)."""
         x, z, th, xd, zd, thd = (y[i] for i in range(6))
         xr, zr = ref[0], ref[1]
         g = self.gravity
@@ -232,17 +238,19 @@ def eso_fas_controller(cfg: Config, params: EsoFasParams | None = None, *,
     if params is None:
         params = EsoFasParams(**options)
     elif options:
-        raise TypeError(f"give either params or options, not both: {options}")
+        raise ConfigTypeError(f"give either params or options, not both: {options}")
     if not isinstance(params, EsoFasParams):
-        raise TypeError(f"params must be an EsoFasParams, got {type(params).__name__}")
+        raise ConfigTypeError(f"params must be an EsoFasParams, got {type(params).__name__}")
     if gains is None:
         gains = design(cfg.replace(robust=params.use_compensator))
     Kx, Kz = (gains.x.K, gains.z.K) if params.use_compensator else (gains.x.A, gains.z.A)
+    # NumPy leaves, typed as the JAX arrays they are inside the traced law
     ctrl = EsoFasController(
-        Kx=np.asarray(Kx, float), Kz=np.asarray(Kz, float), gravity=np.asarray(cfg.gravity),
-        reference=cfg.reference, l_x=bandwidth_gains(params.bandwidth, 4),
-        l_z=bandwidth_gains(params.bandwidth, 2),
-        l_chain=bandwidth_gains(params.derivative_bandwidth, 3),
+        Kx=cast(Array, np.asarray(Kx, float)), Kz=cast(Array, np.asarray(Kz, float)),
+        gravity=cast(Array, np.asarray(cfg.gravity)), reference=cfg.reference,
+        l_x=cast(Array, bandwidth_gains(params.bandwidth, 4)),
+        l_z=cast(Array, bandwidth_gains(params.bandwidth, 2)),
+        l_chain=cast(Array, bandwidth_gains(params.derivative_bandwidth, 3)),
         derivatives=params.derivatives, estimate_disturbance=params.estimate_disturbance,
         cos_min=math.cos(cfg.theta_limit), r1_min=cfg.r1_min)
     if check:

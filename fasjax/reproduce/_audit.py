@@ -1,4 +1,4 @@
-"""The paper audit: every item of ``paper-notes.md`` measured by the project itself.
+"""The paper audit: every item of ``docs/paper-notes.md`` measured by the project itself.
 
 :func:`run_audit` returns a JSON-friendly record; ``_audit_report.render_audit`` turns it
 into ``paper_audit.md``. Nothing here is typed from the notes: the paper's printed numbers
@@ -16,22 +16,17 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 from jax.scipy.linalg import expm
+from jax.typing import ArrayLike
 
-from .._config import (
-    STATED_X_POLES,
-    STATED_Z_POLES,
-    Config,
-    controller_from_gains,
-    design,
-    make_controller,
-    paper_setup,
-)
-from .._controller import x_dddot_eq11, x_ddot_eq10
+from .. import _budget
+from .._config import STATED_X_POLES, STATED_Z_POLES, Config, paper_setup
+from .._controller import controller_from_gains, make_controller, x_dddot_eq11, x_ddot_eq10
 from .._derivatives import time_derivatives
 from .._disturbance import paper_disturbance
-from .._gains import characteristic_coefficients, companion, lemma2_gains
+from .._gains import characteristic_coefficients, companion, design, lemma2_gains
 from .._reference import reference_derivatives
 from .._simulate import simulate, simulate_batch
+from ..errors import ConfigError
 from ._cases import reduction_percent
 from ._sensitivity import MU_FRACTIONS, mu_limit
 from ._settings import INITIAL_STATES, PAPER_REDUCTIONS, initial_state
@@ -60,9 +55,22 @@ class AuditSettings:
         for name in ("t_final", "dt", "stiff_dt", "stiff_t_final"):
             v = getattr(self, name)
             if not isinstance(v, int | float) or not math.isfinite(v) or v <= 0:
-                raise ValueError(f"{name} must be a finite number > 0, got {v!r}")
+                raise ConfigError(f"{name} must be a finite number > 0, got {v!r}")
         if self.dt >= self.t_final / 4 or self.stiff_dt >= self.stiff_t_final / 4:
-            raise ValueError("the audit needs at least 4 steps per horizon")
+            raise ConfigError("the audit needs at least 4 steps per horizon")
+        _budget.check(self.estimate())
+
+    def estimate(self) -> _budget.Estimate:
+        """What the audit costs: about 16 trajectories over the horizon kept at every step,
+        4 of them at dt / 2, and the stiffness check's runs."""
+        n = _budget.steps(self.t_final, self.dt)
+        stiff = _budget.steps(self.stiff_t_final, self.stiff_dt)
+        c = _budget.count_text
+        return _budget.estimate(
+            "reproduce --audit", [(16, n, 1.0), (4, 2 * n, 1.0), (4, stiff, 1.0)],
+            peak_bytes=_budget.RUNTIME_BYTES + 4 * 2 * n * _budget.SAMPLE_BYTES,
+            detail=f"about 24 trajectories of up to {c(2 * n)} steps, kept at every step",
+            counts=[("steps per trajectory", 2 * n), ("steps per stiff trajectory", stiff)])
 
 
 def _starts(cfg: Config) -> np.ndarray:
@@ -98,8 +106,8 @@ def audit_gains(s: AuditSettings) -> dict[str, Any]:
                       A_x=stated.x.A.tolist(), A_z=stated.z.A.tolist()),
         printed_poles_design=dict(A_x=printed.x.A.tolist(), A_z=printed.z.A.tolist()),
         max_abs_diff_printed=float(max(
-            np.max(np.abs(printed.x.A - PAPER_PRINTED_GAINS["A_x"])),
-            np.max(np.abs(printed.z.A - PAPER_PRINTED_GAINS["A_z"])))),
+            np.max(np.abs(np.asarray(printed.x.A) - np.asarray(PAPER_PRINTED_GAINS["A_x"]))),
+            np.max(np.abs(np.asarray(printed.z.A) - np.asarray(PAPER_PRINTED_GAINS["A_z"]))))),
         ratio_stated_over_printed=dict(
             A_x=(stated.x.A / np.asarray(PAPER_PRINTED_GAINS["A_x"])).tolist(),
             A_z=(stated.z.A / np.asarray(PAPER_PRINTED_GAINS["A_z"])).tolist()),
@@ -121,7 +129,7 @@ def _true_initial_error(cfg: Config, x0: np.ndarray) -> tuple[np.ndarray, np.nda
     return ex, ez
 
 
-def _linear_prediction(K: np.ndarray, e0: np.ndarray, time: np.ndarray) -> np.ndarray:
+def _linear_prediction(K: ArrayLike, e0: ArrayLike, time: ArrayLike) -> np.ndarray:
     """First entry of expm(Phi(K) t) e0: the designed linear error dynamics, at ``time``."""
     Phi = jnp.asarray(companion(jnp.asarray(K)))
     traj = jax.jit(jax.vmap(lambda t: expm(Phi * t) @ jnp.asarray(e0)))(jnp.asarray(time))
@@ -241,7 +249,8 @@ def audit_p_mu(s: AuditSettings, nominal: dict[str, Any]) -> dict[str, Any]:
             for frac in MU_FRACTIONS:
                 mu = float(f"{frac * limit:.6g}")
                 cfg = paper_setup(gains, p_method=p_method, mu=mu)
-                row = dict(gains=gains, p_method=p_method, mu=mu, **_spectrum(cfg, s.dt))
+                row: dict[str, Any] = dict(gains=gains, p_method=p_method, mu=mu,
+                                           **_spectrum(cfg, s.dt))
                 if gains == "printed" and p_method == "lyapunov":
                     m = _batch(cfg, s)
                     nom = nominal["printed/nominal"]

@@ -6,8 +6,9 @@ Q = q I; V^-T V^-1), mu (fractions of the largest value Condition 1 allows), eq.
 one :func:`fasjax.simulate_batch` call; 16 random starts with ``full``). The compensator is
 off in the nominal runs, so they depend on neither P nor mu and run once per gain set.
 
-Every finished run is written at once (atomically) to ``sensitivity.json``; a run killed
-at any instant resumes from it and recomputes nothing that is already there.
+Every finished run is written at once (atomically, with a checksum) to ``sensitivity.json``;
+a run killed at any instant resumes from it and recomputes nothing that is already there (a
+damaged file is set aside as ``sensitivity.bad`` and its runs computed again).
 """
 
 from __future__ import annotations
@@ -22,8 +23,8 @@ from typing import Any
 import jax
 import numpy as np
 
-from .._config import Config
-from .._io import atomic_write_json
+from .._config import P_METHODS, Config
+from .._folder import read_json_cache, write_json_cache
 from .._simulate import simulate_batch
 from ..families import perturb_states
 from ._cases import reduction_percent
@@ -40,7 +41,6 @@ from ._settings import (
 MU_FRACTIONS: tuple[float, ...] = (0.05, 0.25, 0.5, 0.75, 0.95)
 MU_FRACTIONS_FULL: tuple[float, ...] = (0.05, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9,
                                         0.95)
-P_METHODS: tuple[str, ...] = ("lyapunov", "eigvec")
 N_RANDOM_STARTS = 16
 RANDOM_SCALE: tuple[float, ...] = (0.05, 0.05, 0.05, 0.05, 0.05, 0.05)
 RUN_METRICS: tuple[str, ...] = ("max_abs_ex", "max_abs_ez", "peak_u1", "peak_u2",
@@ -77,7 +77,7 @@ def start_states(settings: ReproduceSettings, cfg: Config) -> tuple[list[str], n
 
 
 def _fingerprint(settings: ReproduceSettings) -> str:
-    keys = dict(t_final=settings.sens_t_final, dt=settings.dt, dtype=settings.dtype,
+    keys = dict(t_final=settings.sens_t_final, dt=settings.dt, precision=settings.precision,
                 lyapunov_q=settings.lyapunov_q, saturate=settings.saturate,
                 gains_file=None if settings.gains_file is None
                 else pathlib.Path(settings.gains_file).read_text())
@@ -113,7 +113,7 @@ def _run_config(settings: ReproduceSettings, run: dict[str, Any]) -> Config:
 
 
 def _simulate(settings: ReproduceSettings, cfg: Config, x0s: np.ndarray) -> dict[str, list]:
-    with jax.enable_x64(settings.dtype == "float64"):
+    with jax.enable_x64(settings.precision == "float64"):
         out = simulate_batch(cfg, x0s, t_final=settings.sens_t_final, dt=settings.dt,
                              metrics_only=True, diagnostics="basic", dtype=dtype_of(settings))
     # non-finite values (t_fail of a run that never failed) as None, as in the JSON cache
@@ -124,13 +124,11 @@ def _simulate(settings: ReproduceSettings, cfg: Config, x0s: np.ndarray) -> dict
 
 def load_cache(path: pathlib.Path, fingerprint: str) -> dict[str, Any]:
     """Finished runs of an earlier call with the same settings (empty if none or stale)."""
-    try:
-        doc = json.loads(path.read_text())
-    except (FileNotFoundError, json.JSONDecodeError):
+    doc = read_json_cache(path)  # a damaged file is set aside (*.bad) and the runs redone
+    if doc is None or doc.get("format") != CACHE_FORMAT or doc.get("fingerprint") != fingerprint:
         return {}
-    if doc.get("format") != CACHE_FORMAT or doc.get("fingerprint") != fingerprint:
-        return {}
-    return dict(doc.get("runs", {}))
+    runs = doc.get("runs", {})
+    return dict(runs) if isinstance(runs, dict) else {}
 
 
 def run_sensitivity(settings: ReproduceSettings, cache_path: str | pathlib.Path | None = None,
@@ -151,8 +149,8 @@ def run_sensitivity(settings: ReproduceSettings, cache_path: str | pathlib.Path 
             starts[run["gains"]] = start_states(settings, cfg)
         done[key] = dict(run=run, metrics=_simulate(settings, cfg, starts[run["gains"]][1]))
         if path is not None:
-            atomic_write_json(path, {"format": CACHE_FORMAT, "fingerprint": fingerprint,
-                                     "runs": done})
+            write_json_cache(path, {"format": CACHE_FORMAT, "fingerprint": fingerprint,
+                                    "runs": done})
     sets = gain_sets(settings)
     names = {g: start_states(settings, cfg)[0] for g, cfg in sets.items()}
     table = tabulate(settings, [done[_key(r)] for r in plan], names)
@@ -199,7 +197,7 @@ def tabulate(settings: ReproduceSettings, runs: list[dict[str, Any]],
     closest = min(finite, key=lambda r: r["distance_pp"]) if finite else None
     matches = [r for r in rows if r["reproduces"]]
     return dict(
-        settings=dict(t_final=settings.sens_t_final, dt=settings.dt, dtype=settings.dtype,
+        settings=dict(t_final=settings.sens_t_final, dt=settings.dt, precision=settings.precision,
                       integrator="rk4", mu_fractions=list(
                           MU_FRACTIONS_FULL if settings.full else MU_FRACTIONS),
                       p_methods=list(P_METHODS), lyapunov_q=settings.lyapunov_q,

@@ -1,11 +1,8 @@
-"""Statistics of a finished sweep: ``summary.json`` and ``report.md``.
+"""The report of a finished sweep: ``summary.json``, ``report.md`` and the figures.
 
-Failed trajectories (``metrics["failed"]``) are left out of every statistic and counted in
-the failure rate, so that no average is ever NaN. The Theorem 1 check is made on the
-trajectories whose disturbance satisfied Assumption 2 along the way (``psi_x_max <= rho1``
-and ``psi_z_max <= rho2``, the bounds of ``[setup] rho``): among them, the fraction whose
-Lyapunov functions stayed inside the envelope of eq. (34) in both channels
-(``theorem1_ratio_x`` and ``theorem1_ratio_z`` <= 1 + ``theorem1_tol``).
+The statistics are those of :mod:`fasjax.sweep.statistics` (failed trajectories left out of
+every statistic and counted in the failure rate; the Theorem 1 check among the trajectories
+that satisfied Assumption 2, with the bounds of ``[setup] rho``).
 """
 
 from __future__ import annotations
@@ -16,76 +13,11 @@ from typing import Any
 import numpy as np
 
 from .._io import atomic_write_json, atomic_write_text
+from .._schemas import SWEEP_FORMAT as SUMMARY_FORMAT
+from .figures import write_figures
 from .spec import SweepSpec
+from .statistics import ERROR_METRICS, STATS, SUMMARY_METRICS, controller_summary
 from .store import load_results
-
-SUMMARY_FORMAT = "fasjax-sweep-summary/1"
-#: the error metrics summarised (m)
-ERROR_METRICS: tuple[str, ...] = ("max_abs_ex", "max_abs_ez", "rms_ex", "rms_ez")
-#: further metrics summarised in summary.json
-OTHER_METRICS: tuple[str, ...] = ("max_abs_ex_tail", "max_abs_ez_tail", "peak_u1", "peak_u2",
-                                  "theorem1_ratio_x", "theorem1_ratio_z", "psi_x_max",
-                                  "psi_z_max")
-STATS: tuple[str, ...] = ("mean", "median", "p95", "p99", "max")
-#: what the summary and the figures read from the chunk files
-SUMMARY_METRICS: tuple[str, ...] = ERROR_METRICS + OTHER_METRICS + (
-    "failed", "t_fail", "bound_violation")
-
-
-def statistics(values: np.ndarray) -> dict[str, float | None]:
-    """mean, median, 95th and 99th percentiles (linear interpolation) and max; None for an
-    empty set."""
-    v = np.asarray(values, dtype=np.float64)
-    if v.size == 0:
-        return dict.fromkeys(STATS)
-    return {"mean": float(np.mean(v)), "median": float(np.median(v)),
-            "p95": float(np.percentile(v, 95)), "p99": float(np.percentile(v, 99)),
-            "max": float(np.max(v))}
-
-
-def _rate(mask: np.ndarray, among: np.ndarray) -> float | None:
-    n = int(np.sum(among))
-    return float(np.sum(mask & among)) / n if n else None
-
-
-def controller_summary(metrics: dict[str, np.ndarray], rho: tuple[float, float],
-                       tol: float) -> dict[str, Any]:
-    """The statistics of one controller over a set of trajectories."""
-    failed = np.asarray(metrics["failed"], bool)
-    n = failed.size
-    ok = ~failed
-    # a trajectory that did not fail has finite metrics; guard anyway, never average a NaN
-    finite = np.ones(n, bool)
-    for name in ERROR_METRICS:
-        finite &= np.isfinite(np.asarray(metrics[name], np.float64))
-    nonfinite = ok & ~finite
-    ok &= finite
-    out: dict[str, Any] = {
-        "trajectories": n, "failed": int(np.sum(failed)),
-        "failure_rate": float(np.mean(failed)) if n else None,
-        "nonfinite_unflagged": int(np.sum(nonfinite)), "included": int(np.sum(ok)),
-        "input_bound_violation_rate": _rate(np.asarray(metrics["bound_violation"], bool), ok),
-    }
-    out["metrics"] = {name: statistics(np.asarray(metrics[name])[ok])
-                      for name in ERROR_METRICS + OTHER_METRICS if name in metrics}
-    has_x = "psi_x_max" in metrics
-    a2 = ok & (np.asarray(metrics["psi_z_max"], np.float64) <= rho[1])
-    if has_x:
-        a2 &= np.asarray(metrics["psi_x_max"], np.float64) <= rho[0]
-    inside_z = np.asarray(metrics["theorem1_ratio_z"], np.float64) <= 1.0 + tol
-    inside_x = (np.asarray(metrics["theorem1_ratio_x"], np.float64) <= 1.0 + tol) if has_x \
-        else np.zeros(n, bool)
-    out["theorem1"] = {
-        "assumption2_satisfied": int(np.sum(a2)),
-        "checked_channels": "x and z" if has_x else "z only (diagnostics = 'basic')",
-        "inside_bound_fraction": _rate(inside_x & inside_z if has_x else inside_z, a2),
-        "inside_x_fraction": _rate(inside_x, a2) if has_x else None,
-        "inside_z_fraction": _rate(inside_z, a2),
-        "failed_with_assumption2_so_far": int(np.sum(failed & (
-            np.asarray(metrics["psi_z_max"], np.float64) <= rho[1]) & (
-            (np.asarray(metrics["psi_x_max"], np.float64) <= rho[0]) if has_x else True))),
-    }
-    return out
 
 
 def summarize(spec: SweepSpec, results: dict[str, Any]) -> dict[str, Any]:
@@ -95,7 +27,7 @@ def summarize(spec: SweepSpec, results: dict[str, Any]) -> dict[str, Any]:
     doc: dict[str, Any] = {
         "format": SUMMARY_FORMAT, "spec_hash": spec.hash, "name": spec.name,
         "scenarios": spec.n_trajectories, "samples_per_cell": spec.samples,
-        "cells": len(spec.cells), "horizon_s": spec.horizon, "dt_s": spec.dt,
+        "cells": spec.n_cells, "horizon_s": spec.horizon, "dt_s": spec.dt,
         "precision": spec.precision, "rho": list(rho), "theorem1_tol": tol,
         "controllers": {lab: controller_summary(m, rho, tol)
                         for lab, m in results["metrics"].items()},
@@ -126,12 +58,60 @@ def _fmt(v: Any, pct: bool = False) -> str:
     return f"{100 * v:.2f} %" if pct else f"{v:.4g}"
 
 
+def _best(doc: dict[str, Any], metric: str, stat: str) -> tuple[str, float] | None:
+    """The controller with the lowest ``stat`` of ``metric`` and that value."""
+    vals = [(lab, c["metrics"][metric][stat]) for lab, c in doc["controllers"].items()
+            if c["metrics"].get(metric, {}).get(stat) is not None]
+    return min(vals, key=lambda kv: kv[1]) if vals else None
+
+
+def findings_markdown(doc: dict[str, Any]) -> list[str]:
+    """The report's opening: which controller tracks best, how often each failed or broke
+    the input bound, whether Theorem 1's bound held, and the grid's worst cell."""
+    out = ["## Findings", ""]
+    for metric, what in (("max_abs_ex", "max |x − x*|"), ("max_abs_ez", "max |z − z*|")):
+        best = _best(doc, metric, "p95")
+        if best is not None:
+            others = "; ".join(f"{lab} {_fmt(c['metrics'][metric]['p95'])} m"
+                               for lab, c in doc["controllers"].items() if lab != best[0])
+            out.append(f"- Lowest 95th percentile of {what}: **{best[0]}**, {_fmt(best[1])} m"
+                       + (f" (against {others})" if others else "") + ".")
+    for lab, c in doc["controllers"].items():
+        t = c["theorem1"]
+        inside = t["inside_bound_fraction"]
+        out.append(f"- `{lab}`: {_fmt(c['failure_rate'], True)} of the trajectories failed "
+                   f"({c['failed']} of {c['trajectories']}), "
+                   f"{_fmt(c['input_bound_violation_rate'], True)} of the others exceeded the "
+                   "input bound; " + (
+                       f"Theorem 1's bound held on {_fmt(inside, True)} of the "
+                       f"{t['assumption2_satisfied']} trajectories that satisfied Assumption 2"
+                       if inside is not None else
+                       "no trajectory satisfied Assumption 2, so Theorem 1 was not checked")
+                   + ".")
+    if "grid" in doc:
+        axes = doc["grid"]["axes"]
+        for lab in doc["controllers"]:
+            cells = [c for c in doc["grid"]["cells"]
+                     if c["controllers"][lab]["max_abs_ex_p95"] is not None]
+            if not cells:
+                continue
+            worst = max(cells, key=lambda c: (c["controllers"][lab]["failure_rate"] or 0.0,
+                                              c["controllers"][lab]["max_abs_ex_p95"]))
+            where = ", ".join(f"{a} = {worst['values'][a]:g}" for a in axes)
+            w = worst["controllers"][lab]
+            out.append(f"- Hardest grid cell for `{lab}`: {where} (failure rate "
+                       f"{_fmt(w['failure_rate'], True)}, 95th percentile of max |x − x*| "
+                       f"{_fmt(w['max_abs_ex_p95'])} m).")
+    return out + [""]
+
+
 def report_markdown(spec: SweepSpec, doc: dict[str, Any], figures: list[str]) -> str:
-    """report.md: the headline tables, the Theorem 1 check, grid tables, figure links."""
+    """report.md: the findings, the headline tables, the Theorem 1 check, grid tables,
+    figure links."""
     lines = [f"# Sweep report: {spec.name}", "",
              f"{doc['scenarios']} scenarios ({doc['cells']} cell(s) x {spec.samples}), horizon "
              f"{spec.horizon:g} s, dt {spec.dt:g} s, {spec.precision}, seed {spec.seed}; "
-             f"spec hash `{spec.hash[:16]}`.", "",
+             f"spec hash `{spec.hash[:16]}`.", "", *findings_markdown(doc), "## Details", "",
              "Failed trajectories are excluded from the statistics and counted in the "
              "failure rate. Input-bound violations are counted among the trajectories that "
              "did not fail.", "",
@@ -179,8 +159,6 @@ def write_summary(out: str | pathlib.Path, spec: SweepSpec, *,
     doc = summarize(spec, results)
     names: list[str] = []
     if figures:
-        from .figures import write_figures
-
         names = write_figures(out, spec, results)
     atomic_write_json(out / "summary.json", doc)
     atomic_write_text(out / "report.md", report_markdown(spec, doc, names))

@@ -3,12 +3,11 @@ to its core, and without XLA's intra-op task splitting.
 
 Why processes and not one process with a device per core: XLA's CPU compiler splits large
 loop fusions into as many parallel tasks as the client has intra-op threads, which is never
-fewer than its CPU devices. For this closed loop every split costs more than it gains: on one
-device with 4096 trajectories in blocks of 2048, 3.3e7 trajectory-steps/s split over both
-cores of this 2-core machine against 4.6e7 on one core without the split (``PJRT_NPROC=1``);
-two such processes side by side ran at 9.0e7 together against 8.1e7 for one process with two
-devices. JAX offers no switch for the split in one process with several devices, so the sweep
-runs one single-device process per core instead.
+fewer than its CPU devices. For this closed loop every split costs more than it gains: a
+single-device process without the split (``PJRT_NPROC=1``) runs faster on one core than the
+same rollout split over two, and one such process per core together outrun one process with
+a device per core. JAX offers no switch for the split in one process with several devices,
+so the sweep runs one single-device process per core instead.
 
 The parent process only coordinates: it prepares the results folder, starts the workers
 (``fasjax sweep resume DIR`` with the worker's place in the environment), shows one progress
@@ -32,6 +31,8 @@ import threading
 import time
 from typing import Any
 
+from .._folder import make_folder
+from ..errors import FasjaxError, ResultsFolderError, SpecError
 from . import store
 from .spec import SweepSpec
 
@@ -44,8 +45,10 @@ WORKER_ENV = "FASJAX_SWEEP_WORKER"
 #: workers than the available memory holds
 WORKER_MEMORY_BYTES = 1 << 30
 
-#: seconds between two looks at the chunk files (progress bar) and the workers' state
+#: seconds between two looks at the workers' progress files and state
 POLL_S = 0.25
+#: how a worker's share is cut, "chunks" or "blocks" (see :func:`fasjax.sweep.run_sweep`)
+SHARE_ENV = "FASJAX_SWEEP_SHARE"
 
 
 def schedulable_cpus() -> list[int]:
@@ -68,10 +71,11 @@ def _available_memory() -> int | None:
     return None
 
 
-def automatic_workers() -> int:
+def automatic_workers(worker_bytes: float = 0.0) -> int:
     """Workers for ``--workers auto``: one per schedulable core when JAX's default backend
-    is the CPU (capped by the available memory, ``WORKER_MEMORY_BYTES`` each), else 1 (an
-    accelerator runs the sweep in this process)."""
+    is the CPU (capped by the available memory, ``WORKER_MEMORY_BYTES`` or the estimated
+    peak of one worker, ``worker_bytes``, whichever is larger, each), else 1 (an accelerator
+    runs the sweep in this process)."""
     import jax
 
     if jax.default_backend() != "cpu":
@@ -79,7 +83,7 @@ def automatic_workers() -> int:
     n = len(schedulable_cpus())
     memory = _available_memory()
     if memory is not None:
-        n = min(n, max(1, memory // WORKER_MEMORY_BYTES))
+        n = min(n, max(1, int(memory // max(WORKER_MEMORY_BYTES, worker_bytes))))
     return max(1, n)
 
 
@@ -90,10 +94,10 @@ def parse_workers(value: str | int) -> int | None:
     try:
         n = int(value)
     except (TypeError, ValueError):
-        raise ValueError(f"--workers must be 'auto' or a positive integer, got {value!r}") \
+        raise SpecError(f"--workers must be 'auto' or a positive integer, got {value!r}") \
             from None
     if n < 1:
-        raise ValueError(f"--workers must be 'auto' or a positive integer (>= 1), got {n}")
+        raise SpecError(f"--workers must be 'auto' or a positive integer (>= 1), got {n}")
     return n
 
 
@@ -107,10 +111,10 @@ def worker_place() -> tuple[int, int] | None:
     try:
         index, count, cpu, parent = (int(v) for v in value.split("/"))
     except ValueError:
-        raise ValueError(f"{WORKER_ENV} must be INDEX/COUNT/CPU/PARENT_PID, got {value!r}") \
+        raise SpecError(f"{WORKER_ENV} must be INDEX/COUNT/CPU/PARENT_PID, got {value!r}") \
             from None
     if not 0 <= index < count:
-        raise ValueError(f"{WORKER_ENV}: the index must lie in 0..{count - 1}, got {index}")
+        raise SpecError(f"{WORKER_ENV}: the index must lie in 0..{count - 1}, got {index}")
     _die_with_parent(parent)
     if cpu >= 0:
         pin_process(cpu)
@@ -151,11 +155,37 @@ def pin_process(cpu: int) -> None:
 
 
 def _worker_command(out: pathlib.Path, x64: bool) -> list[str]:
-    return [sys.executable, "-m", "fasjax", *(["--x64"] if x64 else []), "sweep", "resume",
-            str(out), "--quiet", "--no-summary", "--workers", "1"]
+    return [sys.executable, "-m", "fasjax", "sweep", "resume", str(out), "--quiet",
+            "--no-summary", "--workers", "1", "--precision", "float64" if x64 else "float32"]
 
 
-def _worker_env(index: int, count: int, cpu: int) -> dict[str, str]:
+def worker_share() -> str:
+    """In a worker: how its share is cut ("chunks" unless the parent said "blocks")."""
+    share = os.environ.get(SHARE_ENV, "chunks")
+    if share not in ("chunks", "blocks"):
+        raise SpecError(f"{SHARE_ENV} must be 'chunks' or 'blocks', got {share!r}")
+    return share
+
+
+def progress_path(out: str | os.PathLike, index: int) -> pathlib.Path:
+    """Where worker ``index`` keeps the count of trajectory-steps it has computed."""
+    return pathlib.Path(out) / "runs" / f"progress-worker-{index:04d}.json"
+
+
+def _worker_steps(out: pathlib.Path, n_workers: int) -> int:
+    """The trajectory-steps the workers have computed so far (from their progress files)."""
+    import json
+
+    total = 0
+    for i in range(n_workers):
+        try:
+            total += int(json.loads(progress_path(out, i).read_text(encoding="utf-8"))["steps"])
+        except (OSError, ValueError, KeyError, TypeError):
+            continue
+    return total
+
+
+def _worker_env(index: int, count: int, cpu: int, share: str = "chunks") -> dict[str, str]:
     env = dict(os.environ)
     # the parent's persistent compilation cache, also where set through jax.config only
     # (fasjax._compile_cache exports its choice to the environment itself): the workers
@@ -165,6 +195,7 @@ def _worker_env(index: int, count: int, cpu: int) -> dict[str, str]:
     if folder and not env.get("JAX_COMPILATION_CACHE_DIR"):
         env["JAX_COMPILATION_CACHE_DIR"] = str(folder)
     env[WORKER_ENV] = f"{index}/{count}/{cpu}/{os.getpid()}"
+    env[SHARE_ENV] = share
     env["JAX_NUM_CPU_DEVICES"] = "1"
     env["PJRT_NPROC"] = "1"  # one intra-op thread: XLA compiles without task splitting
     package_root = str(pathlib.Path(__file__).resolve().parents[2])
@@ -190,7 +221,7 @@ def _finished_names(out: pathlib.Path) -> set[str]:
     try:
         return {e.name for e in os.scandir(out / "chunks") if e.name.endswith(".npz")
                 and not e.name.startswith(".")}
-    except FileNotFoundError:
+    except OSError:  # no folder yet (or a file in its way: claiming the folder says so)
         return set()
 
 
@@ -201,12 +232,33 @@ def unfinished_count(out: str | os.PathLike, spec: SweepSpec) -> int:
     return sum(store.chunk_path(out, c).name not in have for c in range(spec.n_chunks))
 
 
+def _mistake(path: pathlib.Path) -> str | None:
+    """The one-line error a worker that exited with status 2 (a user's mistake: a full disk,
+    a spec refused) printed last, without its ``fasjax sweep: error:`` prefix."""
+    prefix = "fasjax sweep: error: "
+    try:
+        lines = path.read_text(encoding="utf-8", errors="replace").splitlines()
+    except OSError:
+        return None
+    found = [line[len(prefix):] for line in lines if line.startswith(prefix)]
+    return found[-1] if found else None
+
+
+def unfinished_blocks(out: str | os.PathLike, spec: SweepSpec) -> int:
+    """Blocks (one controller's ``block`` trajectories) of the chunks without a file yet; a
+    lower bound where a control-period family splits a chunk into more blocks."""
+    have = _finished_names(pathlib.Path(out))
+    return sum(len(spec.controllers) * -(-spec.chunk(c).count // spec.block)
+               for c in range(spec.n_chunks) if store.chunk_path(out, c).name not in have)
+
+
 class WorkerError(RuntimeError):
     """A worker process failed; the message names it and quotes the end of its log."""
 
 
 def run_in_workers(spec: SweepSpec, out: str | os.PathLike, n_workers: int, *,
-                   progress: bool = True, x64: bool = False) -> dict[str, Any]:
+                   progress: bool = True, x64: bool = False,
+                   share: str = "chunks") -> dict[str, Any]:
     """Run (or resume) a sweep in ``n_workers`` local worker processes and wait for them.
 
     The folder is prepared here first (so that the workers find the spec), the workers
@@ -219,39 +271,42 @@ def run_in_workers(spec: SweepSpec, out: str | os.PathLike, n_workers: int, *,
     out = pathlib.Path(out)
     store.prepare(out, spec)
     n_workers = max(1, int(n_workers))
-    (out / "runs").mkdir(parents=True, exist_ok=True)
+    make_folder(out / "runs", "run-record folder")
     cpus = schedulable_cpus() if hasattr(os, "sched_setaffinity") else []
-    n_ctrl = len(spec.controllers)
-    names = {store.chunk_path(out, c).name: spec.chunk(c).count * n_ctrl
-             for c in range(spec.n_chunks)}
-    total = sum(names.values())
-    done_at_start = sum(names.get(n, 0) for n in _finished_names(out))
-    from tqdm import tqdm
+    from .._progress import STEP_UNIT, Progress
 
-    bar = tqdm(total=total, initial=done_at_start, unit="traj", unit_scale=True,
-               desc=f"sweep [{n_workers} workers]", disable=not progress, file=sys.stderr,
-               dynamic_ncols=True, smoothing=0.05)
+    steps = spec.n_steps * len(spec.controllers)
+    names = {store.chunk_path(out, c).name: spec.chunk(c).count * steps
+             for c in range(spec.n_chunks)}
+    done_at_start = sum(names.get(n, 0) for n in _finished_names(out))
+    for i in range(n_workers):
+        progress_path(out, i).unlink(missing_ok=True)
+    bar = Progress(sum(names.values()), initial=done_at_start, unit=STEP_UNIT,
+                   desc=f"sweep [{n_workers} workers]", enabled=progress)
     procs: list[subprocess.Popen] = []
     logs = []
     t0 = time.perf_counter()
     try:
         for i in range(n_workers):
             cpu = cpus[i % len(cpus)] if cpus else -1
-            log = open(log_path(out, i), "w", encoding="utf-8")  # noqa: SIM115
+            try:
+                log = open(log_path(out, i), "w", encoding="utf-8")  # noqa: SIM115
+            except OSError as exc:
+                raise ResultsFolderError(f"cannot write {str(log_path(out, i))!r}: "
+                                         f"{exc.strerror or exc}") from None
             logs.append(log)
             procs.append(subprocess.Popen(_worker_command(out, x64), env=_worker_env(
-                i, n_workers, cpu), stdin=subprocess.DEVNULL, stdout=log,
+                i, n_workers, cpu, share), stdin=subprocess.DEVNULL, stdout=log,
                 stderr=subprocess.STDOUT))
-        shown = done_at_start
         while True:
             codes = [p.poll() for p in procs]
-            now = sum(names.get(n, 0) for n in _finished_names(out))
-            if now > shown:
-                bar.update(now - shown)
-                shown = now
+            bar.set_to(done_at_start + _worker_steps(out, n_workers))
             failed = [i for i, c in enumerate(codes) if c not in (None, 0)]
             if failed:
                 i = failed[0]
+                mistake = _mistake(log_path(out, i)) if codes[i] == 2 else None
+                if mistake is not None:  # the worker's one-line refusal is the sweep's
+                    raise FasjaxError(mistake)
                 raise WorkerError(f"sweep worker {i} of {n_workers} failed with exit status "
                                   f"{codes[i]}; the end of {log_path(out, i)}:\n"
                                   f"{_tail(log_path(out, i))}")
