@@ -184,6 +184,9 @@ def _steady(full: dict, chunk: int) -> tuple[float, float | None, float]:
     for rec in full["records"]:
         n = rec["rollouts"]
         later = n - min(chunk, n)
+        if rec.get("first_chunk_s") is None:  # a share of blocks: no steady state apart
+            rate += n / rec["wall_s"]
+            continue
         steady_s = rec["wall_s"] - rec["first_chunk_s"]
         rate += later / steady_s if later and steady_s > 0 else n / rec["wall_s"]
         later_all += later
