@@ -30,6 +30,7 @@ from ._adjoint import RK4_NEXT, StepParts, rk4_update, stages_scan
 from ._controller import ControlOutput
 from ._derivatives import time_derivatives
 from ._disturbance import NoDisturbance
+from ._math import sincos
 from ._metrics import (
     Certificate,
     Chunk,
@@ -74,7 +75,8 @@ class Scenario:
         disturbance: callable pytree t -> (d1, d2, d3), or None for the shared one.
         plant: the true vehicle parameters, or None for the shared ones.
         sensor: None (the controller sees the true state) or a pytree with
-            ``measure(state, t) -> measured state``.
+            ``measure(state, t) -> measured state``; one with ``held(t)`` too (returning a
+            measurement to hold, see :func:`_held_sensor`) is sampled once per RK4 step.
     """
 
     x0: Array
@@ -121,7 +123,8 @@ class Options(NamedTuple):
             each its own rollout; its gradient is fastest at blocks of 1024 on a CPU).
         diagnostics_every: compute the "lyapunov"/"full" diagnostics (one or two forward-mode
             derivatives of the closed-loop flow, the costly part) only at every n-th step and
-            at the final time; their metrics are then maxima over that grid.
+            at the final time, and fold their accumulators only there; their metrics are
+            then maxima over that grid (:func:`fasjax.simulate_batch` uses 10 by default).
 
         adjoint: how reverse mode differentiates the rollout. "checkpoint" (default): JAX's
             reverse mode with ``jax.checkpoint`` around each chunk of steps (the backward pass
@@ -229,8 +232,24 @@ def _plant(shared: Shared, scen: Scenario, s: State, u_app: Inputs, t: Array) ->
     the thrusts' sum and difference passed as the nominal model allocates them (m u1, J u2);
     the derivative comes as the state does, stacked or as rows."""
     d, plant = _disturbance(shared, scen)(t), _true_plant(shared, scen)
-    rows = plant_rows_collective(s, shared.nominal_mass * u_app[0],
-                                 shared.nominal_inertia * u_app[1], d, plant)
+    thrust, torque = shared.nominal_mass * u_app[0], shared.nominal_inertia * u_app[1]
+    offset = getattr(scen.sensor, "offset", None)
+    if offset is None:
+        rows = plant_rows_collective(s, thrust, torque, d, plant)
+    else:
+        # a held measurement y = s + offset (fasjax.SensorNoise in a rollout): the controller
+        # evaluates sin and cos of the measured pitch; the true pitch's are formed from
+        # them and the offset's (computed once per step), sin(y - o) = sin y cos o - cos y
+        # sin o, cos(y - o) = cos y cos o + sin y sin o, instead of a second sine and
+        # cosine at every stage: the same values up to the rounding of y = s + o (half an
+        # ulp of the pitch). Measured on the example sweep's families (one core, B = 1024):
+        # the rollout with sensor noise at 0.81 of the rate without, against 0.77
+        sin_y, cos_y = sincos(s[2] + offset[2])
+        sin_o, cos_o = sincos(offset[2])
+        sin_t, cos_t = sin_y * cos_o - cos_y * sin_o, cos_y * cos_o + sin_y * sin_o
+        a_thrust = thrust / plant.mass
+        rows = (s[3], s[4], s[5], a_thrust * sin_t + d[0],
+                a_thrust * cos_t - plant.gravity + d[1], torque / plant.inertia + d[2])
     return rows if isinstance(s, tuple) else jnp.stack(rows)
 
 
@@ -246,6 +265,15 @@ def _measure(scen: Scenario, s: Array, t: Array) -> Array:
     return s if scen.sensor is None else scen.sensor.measure(s, t)
 
 
+def _held_sensor(scen: Scenario, t: Array) -> Scenario:
+    """The scenario with its sensor sampled at ``t`` (s, a step's start) and held: a sensor
+    with a ``held(t)`` method (:class:`fasjax.SensorNoise`) is replaced by the fixed
+    measurement it returns, so that the four stages of the step see one sample, computed
+    once; other sensors are measured at each stage's time."""
+    held = getattr(scen.sensor, "held", None)
+    return scen if held is None else dataclasses.replace(scen, sensor=held(t))
+
+
 def _control(shared: Shared, scen: Scenario, s: State, c: Any, t: Array, ref: Array,
              opts: Options, rows: bool = False, reverse: bool = False
              ) -> tuple[ControlOutput, Inputs]:
@@ -253,9 +281,11 @@ def _control(shared: Shared, scen: Scenario, s: State, c: Any, t: Array, ref: Ar
     rows themselves, not stacked, where it declares ``takes_rows`` and the state is measured
     exactly (``adjoint="stages"``: its backward pass then has no padded copies). ``reverse``:
     call its ``reverse_step`` where it has one (the stages adjoint's backward pass, which
-    differentiates this call in reverse mode only)."""
-    if rows and scen.sensor is None and getattr(shared.controller, "takes_rows", False):
-        y = s
+    differentiates this call in reverse mode only). A sensor that declares ``takes_rows``
+    (a held one, :func:`_held_sensor`) measures the rows as rows."""
+    if rows and getattr(shared.controller, "takes_rows", False) and (
+            scen.sensor is None or getattr(scen.sensor, "takes_rows", False)):
+        y = _measure(scen, s, t)
     else:
         y = _measure(scen, jnp.stack(s) if isinstance(s, tuple) else s, t)
     ctrl = shared.controller
@@ -373,10 +403,10 @@ def _record(shared: Shared, scen: Scenario, s: State, c: Any, t: Array, inst: _I
             hold: _Hold, alive: Array, k: Array, opts: Options) -> dict[str, Array]:
     """What one instant contributes to the metrics: state, commanded input, alive flag, d2,
     and (diagnostics) the true x'', x''', x'''' along the closed-loop flow (forward-mode
-    autodiff of the vector field) with Assumption 2's term d1'' + (R1/cos^2 theta) d3,
-    at every ``diagnostics_every``-th step and at the final time."""
-    dist = _disturbance(shared, scen)
-    d = dist(t)
+    autodiff of the vector field) with Assumption 2's term d1'' + (R1/cos^2 theta) d3
+    (:func:`_x_diagnostics`), at every ``diagnostics_every``-th step and at the final
+    time."""
+    d = _disturbance(shared, scen)(t)
     # the state as it comes, stacked or as rows: stacking the rows here would make the
     # stages adjoint's backward pass transpose the metrics' reads of it into padded copies
     rec = {"s": s, "u_raw": _stacked(inst.u_raw),
@@ -385,28 +415,8 @@ def _record(shared: Shared, scen: Scenario, s: State, c: Any, t: Array, inst: _I
         return rec
     dtype = s[0].dtype
 
-    def flow(si: State, ci: Any, ti: Array) -> tuple[State, Any]:
-        if opts.control_every == 0:
-            r = reference_derivatives(shared.reference, ti).astype(dtype)
-            fi = _continuous_field(shared, scen, si, ci, ti, r, opts)
-            return fi.sdot, fi.cdot
-        return (_plant(shared, scen, si, _applied(shared, hold.u_raw, opts), ti),
-                jax.tree_util.tree_map(jnp.zeros_like, ci))
-
     def diagnose() -> tuple[Array, Array]:
-        tangent = (inst.sdot, inst.cdot, jnp.ones((), dtype))
-        s_dd = jax.jvp(flow, (s, c, t), tangent)[1][0]
-        derivs = [inst.sdot[3], s_dd[3]]
-        if opts.diagnostics == "full":
-            def second(si: Array, ci: Any, ti: Array) -> Array:
-                fs, fc = flow(si, ci, ti)
-                return jax.jvp(flow, (si, ci, ti), (fs, fc, jnp.ones_like(ti)))[1][0]
-
-            derivs.append(jax.jvp(second, (s, c, t), tangent)[1][3])
-        d1_ddot = time_derivatives(lambda ti: dist(ti)[0], t, 2)[2]
-        # R1 / cos^2(theta) = u1 / cos(theta) for the FAS law (eq. 6), any controller's u1
-        psi_x = d1_ddot + inst.u_raw[0] * d[2] / jnp.cos(s[2])
-        return psi_x, jnp.stack(derivs)
+        return _x_diagnostics(shared, scen, s, c, t, inst, hold, opts)
 
     if opts.diagnostics_every > 1:
         # the predicate depends on the step only, so under vmap this stays a real branch
@@ -417,6 +427,74 @@ def _record(shared: Shared, scen: Scenario, s: State, c: Any, t: Array, inst: _I
         rec["diag"] = jnp.broadcast_to(on, alive.shape)
     else:
         rec["psi_x"], rec["xd"] = diagnose()
+    return rec
+
+
+def _x_diagnostics(shared: Shared, scen: Scenario, s: State, c: Any, t: Array,
+                   inst: _Instant, hold: _Hold, opts: Options) -> tuple[Array, Array]:
+    """The x-channel diagnostics at an instant: Assumption 2's term d1'' + (R1/cos^2 theta)
+    d3 (m/s^4) and the true x'', x''' (and, "full", x'''') along the closed-loop flow, by
+    forward-mode autodiff of the vector field from the instant's derivative ``inst``."""
+    dist = _disturbance(shared, scen)
+    d = dist(t)
+    dtype = s[0].dtype
+
+    def flow(si: State, ci: Any, ti: Array) -> tuple[State, Any]:
+        if opts.control_every == 0:
+            r = reference_derivatives(shared.reference, ti).astype(dtype)
+            fi = _continuous_field(shared, scen, si, ci, ti, r, opts)
+            return fi.sdot, fi.cdot
+        return (_plant(shared, scen, si, _applied(shared, hold.u_raw, opts), ti),
+                jax.tree_util.tree_map(jnp.zeros_like, ci))
+
+    tangent = (inst.sdot, inst.cdot, jnp.ones((), dtype))
+    s_dd = jax.jvp(flow, (s, c, t), tangent)[1][0]
+    derivs = [inst.sdot[3], s_dd[3]]
+    if opts.diagnostics == "full":
+        def second(si: Array, ci: Any, ti: Array) -> Array:
+            fs, fc = flow(si, ci, ti)
+            return jax.jvp(flow, (si, ci, ti), (fs, fc, jnp.ones_like(ti)))[1][0]
+
+        derivs.append(jax.jvp(second, (s, c, t), tangent)[1][3])
+    d1_ddot = time_derivatives(lambda ti: dist(ti)[0], t, 2)[2]
+    # R1 / cos^2(theta) = u1 / cos(theta) for the FAS law (eq. 6), any controller's u1
+    psi_x = d1_ddot + inst.u_raw[0] * d[2] / jnp.cos(s[2])
+    return psi_x, jnp.stack(derivs)
+
+
+def _x_at(shared: Shared, scen: Scenario, s: Array, c: Any, u_raw: Array, k: Array,
+          ref_table: Array, opts: Options) -> tuple[Array, Array]:
+    """The x-channel diagnostics (:func:`_x_diagnostics`) of instant k from what its record
+    holds: the state ``s`` (6,), the controller state ``c`` at the instant and, for sampled
+    control, the input held after its sample ``u_raw``."""
+    t = _time(k, shared)
+    if opts.control_every == 0:
+        scen = _held_sensor(scen, t)
+        inst = _continuous_field(shared, scen, s, c, t, ref_table[2 * k], opts)
+        hold = _Hold(inst.u_raw, inst.u_app, inst.valid)
+    else:
+        u_app = _applied(shared, u_raw, opts)
+        sdot = _plant(shared, scen, s, u_app, t)
+        zeros = jax.tree_util.tree_map(jnp.zeros_like, c)
+        hold = _Hold(u_raw, u_app, jnp.ones((), bool))
+        inst = _Instant(u_raw, u_app, sdot, zeros, hold.valid)
+    return _x_diagnostics(shared, scen, s, c, t, inst, hold, opts)
+
+
+def _x_record(shared: Shared, scen: Scenario, carry: _Carry, k: Array, ref_table: Array,
+              opts: Options) -> dict[str, Array]:
+    """The record of instant k with its x-channel diagnostics, from the carry at that
+    instant (what :func:`_step` records, the instant recomputed): for the rollout's sparse
+    diagnostics, which compute these only on their grid, in a branch of their own."""
+    t = _time(k, shared)
+    s = jnp.stack(carry.s)
+    if opts.control_every == 0:
+        scen = _held_sensor(scen, t)
+    inst, _, hold = _instant(shared, scen, s, carry, k, ref_table, opts)
+    rec = _record(shared, scen, s, carry.c, t, inst, hold, carry.alive, k,
+                  opts._replace(diagnostics="basic"))
+    rec["psi_x"], rec["xd"] = _x_diagnostics(shared, scen, s, carry.c, t, inst, hold, opts)
+    rec["diag"] = jnp.ones_like(carry.alive)
     return rec
 
 
@@ -454,7 +532,7 @@ def _chunk(shared: Shared, recs: dict[str, Array], t: Array, refs: Array, tail: 
     else:
         e_x = jnp.stack([s[:, 0] - refs[:, 0, 0], s[:, 3] - refs[:, 0, 1], zeros, zeros])
         psi_x = zeros
-    if opts.diagnostics == "full":
+    if opts.diagnostics == "full" and "xd" in recs:
         Kx = shared.K_x
         phi_x = (recs["xd"][:, 2] + Kx[0] * e_x[0] + Kx[1] * e_x[1] + Kx[2] * e_x[2]
                  + Kx[3] * e_x[3] - refs[:, 0, 4])
@@ -494,9 +572,14 @@ def _init(shared: Shared, scen: Scenario, opts: Options) -> tuple[_Carry, dict]:
 
 def _step(shared: Shared, scen: Scenario, carry: _Carry, k: Array, ref_table: Array,
           opts: Options) -> tuple[_Carry, dict]:
-    """Advance one trajectory by one RK4 step; return the record of step k's start."""
+    """Advance one trajectory by one RK4 step; return the record of step k's start.
+
+    With continuous control the sensor is sampled at the step's start and held over its
+    stages (:func:`_held_sensor`); sampled control measures only at its samples."""
     t = _time(k, shared)
     s = jnp.stack(carry.s)
+    if opts.control_every == 0:
+        scen = _held_sensor(scen, t)
     inst, c, hold = _instant(shared, scen, s, carry, k, ref_table, opts)
     rec = _record(shared, scen, s, carry.c, t, inst, hold, carry.alive, k, opts)
     s_new, c_new, finite = _rk4(shared, scen, s, c, inst, hold, k, ref_table, opts)
@@ -542,6 +625,8 @@ def _final_record(shared: Shared, scen: Scenario, carry: _Carry, ref_table: Arra
                   opts: Options) -> dict:
     k = jnp.asarray(opts.n_steps, jnp.int32)
     s = jnp.stack(carry.s)
+    if opts.control_every == 0:
+        scen = _held_sensor(scen, _time(k, shared))
     inst, _, hold = _instant(shared, scen, s, carry, k, ref_table, opts)
     return _record(shared, scen, s, carry.c, _time(k, shared), inst, hold, carry.alive, k,
                    opts)
@@ -563,7 +648,24 @@ def rollout_block(shared: Shared, scen: Scenario, ref_table: Array,
     # channels are three contiguous rows rather than a strided (batch, 3) array
     scen = jax.tree_util.tree_map(lambda a: jnp.moveaxis(a, 0, -1), scen)
     carry, acc = jax.vmap(lambda sc: _init(shared, sc, opts), in_axes=-1, out_axes=-1)(scen)
-    v_step = jax.vmap(lambda sc, c, k: _step(shared, sc, c, k, ref_table, opts),
+    # sparse diagnostics (not with saved trajectories, whose samples carry theirs): the
+    # steps record the basic metrics, the x-channel ones come from a branch on their grid,
+    # which after the last step (final_k) also records the final instant, unless that step
+    # is on the grid itself or the diagnostics are "full". Not for a block of a single
+    # trajectory, which records them in its steps (_record's own branch). XLA's CPU
+    # compiler failed to emit the branch's folds for a batch of one, and the final
+    # instant's for "full" (an instant's index typed as a float in a fused loop)
+    sparse = (opts.diagnostics != "basic" and opts.diagnostics_every > 1
+              and not opts.save_every and scen.x0.shape[-1] > 1)
+    # every instant saved (fj.simulate's default): the steps record the basic metrics and
+    # each chunk's x-channel diagnostics are computed after its steps, for all its instants
+    # at once (a single trajectory's derivatives step by step were some 40 small loops a
+    # step, the x-channel diagnostics then a third of its time)
+    post = opts.diagnostics != "basic" and opts.save_every == 1
+    step_opts = opts._replace(diagnostics="basic") if sparse or post else opts
+    final_k = (opts.n_steps - 1 if sparse and (opts.n_steps - 1) % opts.diagnostics_every
+               and opts.diagnostics != "full" else opts.n_steps)
+    v_step = jax.vmap(lambda sc, c, k: _step(shared, sc, c, k, ref_table, step_opts),
                       in_axes=(-1, -1, None), out_axes=-1)
 
     def chunk_of(r: dict, ks: Array, sh: Shared = shared, tbl: Array = ref_table) -> Chunk:
@@ -571,11 +673,13 @@ def rollout_block(shared: Shared, scen: Scenario, ref_table: Array,
         return _chunk(sh, r, ks.astype(dtype) * sh.dt, tbl[2 * ks], ks >= tail, opts)
 
     def fold(acc: dict, recs: dict, ks: Array, sh: Shared = shared,
-             tbl: Array = ref_table) -> dict:
-        """Fold records (batch last; leading axis: instants ks) into the accumulators."""
+             tbl: Array = ref_table, diagnostics: str = opts.diagnostics,
+             x_only: bool = False, first: Array | None = None) -> dict:
+        """Fold records (batch last; leading axis: instants ks) into the accumulators (those
+        of ``diagnostics``, or only its x-channel ones; the others are left as they are)."""
         def one(a: dict, r: dict) -> dict:
-            return accumulate(a, chunk_of(r, ks, sh, tbl), sh.u_max, sh.cert, opts.diagnostics,
-                              opts.smooth_p)
+            return accumulate(a, chunk_of(r, ks, sh, tbl), sh.u_max, sh.cert, diagnostics,
+                              opts.smooth_p, x_only, first)
 
         axes = jax.tree_util.tree_map(lambda _: -1, recs)
         return jax.vmap(one, in_axes=(-1, axes), out_axes=-1)(acc, recs)
@@ -589,15 +693,64 @@ def rollout_block(shared: Shared, scen: Scenario, ref_table: Array,
     def step_and_fold(state: tuple, k: Array) -> tuple[tuple, dict]:
         # each step's record is folded at once: no per-chunk record buffers to write and
         # read back, which costs more than folding every step
-        c, a = state
-        c, rec = v_step(scen, c, k)
-        a = fold(a, jax.tree_util.tree_map(lambda x: x[None], rec), k[None])
+        c0, a = state
+        sc = scen
+        if opts.control_every == 0 and getattr(scen.sensor, "held", None) is not None:
+            # the step's held measurement, sampled once for the step's stages and record
+            t = _time(k, shared)
+            sc = jax.vmap(lambda s1: _held_sensor(s1, t), in_axes=-1, out_axes=-1)(scen)
+        c, rec = v_step(sc, c0, k)
+        a = fold(a, jax.tree_util.tree_map(lambda x: x[None], rec), k[None],
+                 diagnostics=step_opts.diagnostics)
+        if post:
+            rec = dict(rec, c=c0.c)
+        if sparse:
+            a = jax.lax.cond((k % opts.diagnostics_every == 0) | (k == final_k), x_fold,
+                             lambda a, c0, c, k: a, a, c0, c, k)
         return (c, a), (rec if opts.save_every else {})
+
+    def x_fold(a: dict, c0: _Carry, c: _Carry, k: Array) -> dict:
+        """The sparse diagnostics' branch after step k (a real branch: its predicate depends
+        on the step only): the x-channel record of the step's start (carry ``c0``) on their
+        grid folded into the x-channel accumulators, and after the last step the final
+        instant's whole record (carry ``c``), so that the final record needs no code of its
+        own outside the loop."""
+        final = k == final_k
+        kx = jnp.where(final, opts.n_steps, k)
+        cx = jax.tree_util.tree_map(lambda new, old: jnp.where(final, new, old), c, c0)
+        xr = jax.vmap(lambda s1, c1: _x_record(shared, s1, c1, kx, ref_table, opts),
+                      in_axes=(-1, -1), out_axes=-1)(scen, cx)
+        xr = jax.tree_util.tree_map(lambda x: x[None], xr)
+        a = fold(a, xr, kx[None], x_only=True, first=kx == 0)
+        if final_k < opts.n_steps:
+            # the final instant's basic metrics: off it the fold is masked out (as for a
+            # failed trajectory: every basic accumulator is a masked maximum, minimum, sum or
+            # last value, and the first instant's V0 was set at step 0)
+            masked = dict(xr, alive=xr["alive"] & final)
+            a = fold(a, masked, kx[None], diagnostics="basic")
+        return a
+
+    def x_post(state: tuple, recs: dict, ks: Array) -> tuple[tuple, dict]:
+        """A chunk's x-channel diagnostics from its records (leading axis: instants ks),
+        folded into the accumulators and added to the records."""
+        def at(r: dict, k: Array) -> tuple[Array, Array]:
+            return jax.vmap(
+                lambda sc, s1, c1, u1: _x_at(shared, sc, s1, c1, u1, k, ref_table, opts),
+                in_axes=(-1, -1, -1, -1), out_axes=-1)(scen, r["s"], r["c"], r["u_raw"])
+
+        psi_x, xd = jax.vmap(at)(recs, ks)
+        on = (ks % opts.diagnostics_every == 0) | (ks == opts.n_steps)
+        recs = dict(recs, psi_x=psi_x, xd=xd,
+                    diag=jnp.broadcast_to(on[:, None], recs["alive"].shape))
+        c, a = state
+        return (c, fold(a, recs, ks, x_only=True, first=ks[0] == 0)), recs
 
     def chunk_body(state: tuple, ks: Array) -> tuple[tuple, dict]:
         state, recs = jax.lax.scan(step_and_fold, state, ks)
         if not opts.save_every:
             return state, {}
+        if post:
+            state, recs = x_post(state, recs, ks)
         pick = slice(None, None, opts.save_every)
         return state, samples(jax.tree_util.tree_map(lambda x: x[pick], recs), ks[pick])
 
@@ -610,11 +763,12 @@ def rollout_block(shared: Shared, scen: Scenario, ref_table: Array,
         # by n_steps / L carries instead of every stage's residuals (no cost in forward mode)
         chunk_body = jax.checkpoint(chunk_body, prevent_cse=False)
         (carry, acc), saved = jax.lax.scan(chunk_body, (carry, acc), steps)
-    last = jax.vmap(lambda sc, c: _final_record(shared, sc, c, ref_table, opts),
-                    in_axes=(-1, -1), out_axes=-1)(scen, carry)
-    last = jax.tree_util.tree_map(lambda a: a[None], last)
     k_end = jnp.full((1,), opts.n_steps, jnp.int32)
-    acc = fold(acc, last, k_end)
+    if final_k == opts.n_steps:  # the final record was not folded in the loop
+        last = jax.vmap(lambda sc, c: _final_record(shared, sc, c, ref_table, opts),
+                        in_axes=(-1, -1), out_axes=-1)(scen, carry)
+        last = jax.tree_util.tree_map(lambda a: a[None], last)
+        acc = fold(acc, last, k_end)
     metrics = jax.vmap(lambda a, al, tf: finalize(a, ~al, tf, opts.diagnostics, opts.smooth_p),
                        in_axes=(-1, -1, -1))(acc, carry.alive, carry.t_fail)
     if not opts.save_every:
@@ -643,6 +797,7 @@ def _stages_rollout(shared: Shared, scen: Scenario, ref_table: Array, opts: Opti
 
         def one(sc1: Scenario, c1: _Carry) -> tuple:
             t = _time(k, sh)
+            sc1 = _held_sensor(sc1, t)
             inst = _continuous_field(sh, sc1, c1.s, c1.c, t, tbl[2 * k], opts, rows=True)
             rec = _record(sh, sc1, c1.s, c1.c, t, inst, c1.hold, c1.alive, k, opts)
             s_new, c_new, finite = _rk4_continuous(sh, sc1, c1.s, c1.c, inst, k, tbl, opts,
@@ -660,7 +815,8 @@ def _stages_rollout(shared: Shared, scen: Scenario, ref_table: Array, opts: Opti
 
         def one(sc1: Scenario, c1: _Carry, inst1: _Instant, new1: tuple, al: Array) -> tuple:
             t = _time(k, sh)
-            rec = _record(sh, sc1, c1.s, c1.c, t, inst1, c1.hold, c1.alive, k, opts)
+            rec = _record(sh, _held_sensor(sc1, t), c1.s, c1.c, t, inst1, c1.hold, c1.alive,
+                          k, opts)
             return _advance(sh, c1, inst1.valid, c1.hold, new1[0], new1[1], t, opts,
                             alive=al), rec
 
@@ -671,14 +827,16 @@ def _stages_rollout(shared: Shared, scen: Scenario, ref_table: Array, opts: Opti
         sh, sc, tbl = args
 
         def one(sc1: Scenario, c1: _Carry) -> _Instant:
-            return _continuous_field(sh, sc1, c1.s, c1.c, _time(k, sh), tbl[2 * k], opts,
-                                     rows=True)
+            t = _time(k, sh)
+            return _continuous_field(sh, _held_sensor(sc1, t), c1.s, c1.c, t, tbl[2 * k],
+                                     opts, rows=True)
 
         return jax.vmap(one, in_axes=-1, out_axes=-1)(sc, state[0])
 
     def stage(args: tuple, point: tuple, i: Array, k: Array) -> tuple:
         """One trajectory (``args``' scenario and ``point`` without the batch axis)."""
         sh, sc1, tbl = args
+        sc1 = _held_sensor(sc1, _time(k, sh))
         t = _time(k, sh) + jnp.asarray(_RK4_TIME, dtype)[i] * sh.dt
         ref = tbl[2 * k + jnp.asarray(_RK4_REF, jnp.int32)[i]]
         inst = _continuous_field(sh, sc1, point[0], point[1], t, ref, opts, rows=True,

@@ -19,7 +19,7 @@ from jax import Array
 
 from ._disturbance import BandLimited, Bias, Gust, Sinusoid, Step
 from ._plant import PlantParams
-from ._sensor import SensorNoise
+from ._sensor import SensorNoise, stream_keys
 from .errors import ConfigError
 
 Range = Sequence[float] | Sequence[Sequence[float]]
@@ -158,14 +158,18 @@ def sample_plants(key: Array, n: int, mass: Sequence[float] = (1.0, 1.0),
 
 def sample_sensor_noise(key: Array, n: int, sigma: Sequence[float],
                         period: float) -> SensorNoise:
-    """One independent noise stream per trajectory (see :class:`fasjax.SensorNoise`): keys
-    (n, 2), ``sigma`` (6,) or a scalar broadcast to (n, 6), ``period`` (s) to (n,)."""
+    """One independent noise stream per trajectory (see :class:`fasjax.SensorNoise`): the
+    trajectories' keys (n, 2) are derived from ``key`` by the noise's own counter-based hash
+    (:func:`fasjax._sensor.stream_keys`), ``sigma`` (6,) or a scalar broadcast to (n, 6),
+    ``period`` (s) to (n,)."""
     n = _count(n)
     sig = np.broadcast_to(np.asarray(sigma, dtype=float), (6,))
     if np.any(sig < 0) or not np.all(np.isfinite(sig)):
         raise ConfigError(f"sigma must be 6 finite values >= 0, got {sigma!r}")
     if not (math.isfinite(period) and period > 0):
         raise ConfigError(f"period must be > 0 s, got {period!r}")
-    keys = np.asarray(jax.random.split(key, n))
+    if jnp.issubdtype(jnp.asarray(key).dtype, jax.dtypes.prng_key):
+        key = jax.random.key_data(key)
+    keys = stream_keys(np.asarray(key, np.uint32), n)
     return SensorNoise(key=keys, sigma=np.broadcast_to(sig, (n, 6)).copy(),
                        period=np.full(n, float(period)))

@@ -377,6 +377,7 @@ def run_sweep(spec: SweepSpec, out: str | pathlib.Path, *, devices: Any = None,
     n_ctrl = len(spec.controllers)
     steps = spec.n_steps
     runner = BlockRunner(spec, devices)
+    compile_clock = CompileClock()
     t0, cpu0 = time.perf_counter(), time.process_time()
     if share == "blocks":
         draws = {c: draw_chunk(spec, c) for c in todo}
@@ -429,6 +430,7 @@ def run_sweep(spec: SweepSpec, out: str | pathlib.Path, *, devices: Any = None,
     finally:
         counter.close()
         bar.close()
+        compile_clock.stop()
     runner.close()
     wall = time.perf_counter() - t0
     record = _record(spec, devices, pid, n_proc, computed, todo, wall, first.get("chunk"),
@@ -436,7 +438,8 @@ def run_sweep(spec: SweepSpec, out: str | pathlib.Path, *, devices: Any = None,
     record.update(cpu_s=time.process_time() - cpu0,
                   first_chunk_cpu_s=first["chunk_cpu"] - cpu0 if "chunk_cpu" in first else None,
                   first_block_s=first["block"] - t0 if "block" in first else None,
-                  share=share, blocks_computed=blocks)
+                  share=share, blocks_computed=blocks,
+                  compile_s=compile_clock.seconds, compile_cache_hits=compile_clock.hits)
     store.write_run_record(out, pid, n_proc, record)
     complete = len(store.finished_chunks(out, spec)) == spec.n_chunks
     summary = None
@@ -457,6 +460,39 @@ def _finish(out: pathlib.Path, spec: SweepSpec, runner: BlockRunner, item: tuple
     computed.append(draw.info.index)
     first.setdefault("chunk", time.perf_counter())
     first.setdefault("chunk_cpu", time.process_time())
+
+
+class CompileClock:
+    """Seconds this process spends turning programs into executables while it runs: JAX's
+    tracing, lowering and XLA compilation (or loading from the persistent compilation
+    cache), from JAX's monitoring events, and the cache hits among them."""
+
+    #: the duration events summed (s)
+    EVENTS = ("/jax/core/compile/jaxpr_trace_duration",
+              "/jax/core/compile/jaxpr_to_mlir_module_duration",
+              "/jax/core/compile/backend_compile_duration")
+
+    def __init__(self) -> None:
+        self.seconds = 0.0
+        self.hits = 0
+        self._lock = threading.Lock()
+        jax.monitoring.register_event_duration_secs_listener(self._on_duration)
+        jax.monitoring.register_event_listener(self._on_event)
+
+    def _on_duration(self, event: str, duration: float, **kwargs: Any) -> None:
+        if event in self.EVENTS:
+            with self._lock:
+                self.seconds += duration
+
+    def _on_event(self, event: str, **kwargs: Any) -> None:
+        if event == "/jax/compilation_cache/cache_hits":
+            with self._lock:
+                self.hits += 1
+
+    def stop(self) -> None:
+        """Stop listening (the totals stay)."""
+        jax.monitoring.unregister_event_duration_listener(self._on_duration)
+        jax.monitoring.unregister_event_listener(self._on_event)
 
 
 def _record(spec: SweepSpec, devices: tuple, pid: int, n_proc: int, computed: list[int],
