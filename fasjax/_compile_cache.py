@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import os
 import pathlib
+from typing import Any
 
 #: the environment variable that turns the cache off ("0", "false", "off", "no")
 ENV_SWITCH = "FASJAX_COMPILATION_CACHE"
@@ -45,6 +46,14 @@ def cache_switched_off() -> bool:
     return os.environ.get(ENV_SWITCH, "").strip().lower() in _OFF
 
 
+def _config(name: str) -> Any:
+    """A JAX configuration value by name (the cache's options are not in jax.config's stubs)."""
+    import jax
+
+    config: Any = jax.config
+    return getattr(config, name)
+
+
 def enable_compilation_cache(path: str | os.PathLike | None = None, *,
                              enabled: bool | None = None) -> str | None:
     """Turn on JAX's persistent compilation cache; return its folder, or None when off.
@@ -62,10 +71,10 @@ def enable_compilation_cache(path: str | os.PathLike | None = None, *,
     from jax.experimental.compilation_cache import compilation_cache
 
     on = not cache_switched_off() if enabled is None else bool(enabled)
-    if not jax.config.jax_enable_compilation_cache:
+    if not _config("jax_enable_compilation_cache"):
         return None
     if not on:
-        if jax.config.jax_compilation_cache_dir:
+        if _config("jax_compilation_cache_dir"):
             compilation_cache.reset_cache()
             jax.config.update("jax_compilation_cache_dir", None)
         os.environ.pop(JAX_ENV_DIR, None)
@@ -73,14 +82,14 @@ def enable_compilation_cache(path: str | os.PathLike | None = None, *,
         return None
     if path is not None:
         folder = pathlib.Path(path).expanduser()
-    elif jax.config.jax_compilation_cache_dir or os.environ.get(JAX_ENV_DIR):
-        folder = pathlib.Path(jax.config.jax_compilation_cache_dir
+    elif _config("jax_compilation_cache_dir") or os.environ.get(JAX_ENV_DIR):
+        folder = pathlib.Path(_config("jax_compilation_cache_dir")
                               or os.environ[JAX_ENV_DIR]).expanduser()
     else:
         folder = default_cache_dir()
     folder.mkdir(mode=0o700, parents=True, exist_ok=True)
     folder = folder.resolve()
-    current = jax.config.jax_compilation_cache_dir
+    current = _config("jax_compilation_cache_dir")
     if current and pathlib.Path(current).expanduser().resolve() != folder:
         compilation_cache.reset_cache()  # drop the cache already opened at the old folder
     jax.config.update("jax_compilation_cache_dir", str(folder))

@@ -261,7 +261,8 @@ def _true_plant(shared: Shared, scen: Scenario) -> PlantParams:
     return shared.plant if scen.plant is None else scen.plant
 
 
-def _measure(scen: Scenario, s: Array, t: Array) -> Array:
+def _measure(scen: Scenario, s: Any, t: Array) -> Array:
+    """The measured state: ``s`` itself (a (6,) array, or its six rows) or the sensor's."""
     return s if scen.sensor is None else scen.sensor.measure(s, t)
 
 

@@ -21,7 +21,7 @@ import threading
 import time
 from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor
-from typing import Any
+from typing import Any, cast
 
 import jax
 import numpy as np
@@ -476,7 +476,7 @@ class CompileClock:
         self.seconds = 0.0
         self.hits = 0
         self._lock = threading.Lock()
-        jax.monitoring.register_event_duration_secs_listener(self._on_duration)
+        jax.monitoring.register_event_duration_secs_listener(cast(Any, self._on_duration))
         jax.monitoring.register_event_listener(self._on_event)
 
     def _on_duration(self, event: str, duration: float, **kwargs: Any) -> None:
@@ -491,7 +491,7 @@ class CompileClock:
 
     def stop(self) -> None:
         """Stop listening (the totals stay)."""
-        jax.monitoring.unregister_event_duration_listener(self._on_duration)
+        jax.monitoring.unregister_event_duration_listener(cast(Any, self._on_duration))
         jax.monitoring.unregister_event_listener(self._on_event)
 
 
