@@ -250,6 +250,24 @@ def _iterate(problem: Problem, state: ckpt.TrainState, opt: optax.GradientTransf
         state.trust *= 0.5
         state.rejections += 1
         return
+    if spec.constraint.keep_feasible and parts.get("violation", 0.0) > 0.0 and \
+            state.best_feasible and state.best_theta is not None and \
+            not np.array_equal(state.best_theta, state.theta):
+        # the last step left the input bound: back to the best feasible point, a shorter step
+        state.calls += problem.batch * state.gradient_cost
+        row = _row(problem, it, state.theta, loss, grad, parts, math.nan, False, state.trust,
+                   state.calls)
+        row["seconds"] = time.perf_counter() - t0
+        for k, v in row.items():
+            state.history.setdefault(k, []).append(v)
+        state.theta = state.best_theta.copy()
+        state.opt_state = opt.init(jnp.asarray(state.theta, jnp.float64))
+        state.trust *= 0.25  # the acceptance before doubled it: net, half the last step
+        state.rejections += 1
+        if state.rejections >= o.max_rejections:
+            state.stop_reason = "rejections"
+        state.iteration = it + 1
+        return
     theta = jnp.asarray(state.theta, jnp.float64)
     lbfgs = o.name == "lbfgs"
     with jax.numpy_dtype_promotion("standard"):  # optax mixes Python floats and int32 counts

@@ -199,8 +199,8 @@ def robust_tune(problem: Problem, theta: np.ndarray, out: pathlib.Path, *,
         sub = dataclasses.replace(spec, optimizer=dataclasses.replace(
             spec.optimizer, iterations=r.steps, patience=0,
             learning_rate=r.gain_learning_rate), constraint=dataclasses.replace(
-            spec.constraint, update_every=min(spec.constraint.update_every,
-                                              max(1, r.steps // 4))))
+            spec.constraint, keep_feasible=True, update_every=min(
+                spec.constraint.update_every, max(1, r.steps // 4))))
         start = dataclasses.replace(problem, theta0=current)
         combined.train = dataclasses.replace(start, spec=sub)
         combined.worst = dataclasses.replace(worst, spec=sub)

@@ -127,21 +127,24 @@ class Constraint:
     "augmented_lagrangian" (multipliers per trajectory, updated every ``update_every``
     iterations), "penalty" (the quadratic penalty rho/2 mean max(0, g)^2 alone) or "none";
     ``rho`` the penalty weight; ``smooth_p`` the exponent of the smooth peaks (upper bounds of
-    the peaks)."""
+    the peaks). ``keep_feasible``: once an iterate keeps the bound, an iterate that leaves it
+    sends the run back to the best feasible point with a step a quarter as long (the robust
+    rounds use it: their steps start on the bound)."""
 
     input_bound: str = "augmented_lagrangian"
     rho: float = 100.0
     update_every: int = 20
     smooth_p: float = 64.0
+    keep_feasible: bool = False
 
 
 @dataclasses.dataclass(frozen=True)
 class Optimizer:
     """optax optimiser with global-norm clipping and a learning-rate schedule ("lbfgs": optax's
-    L-BFGS with its zoom line search on the fixed batch, restarted from the best point up to
-    ``restarts`` times when its line search fails); stops after ``iterations``, or when the
-    best loss has not improved by a fraction ``rel_tol`` over ``patience`` iterations (0:
-    never)."""
+    L-BFGS direction with a backtracking Armijo line search on the fixed batch, restarted from
+    the best point up to ``restarts`` times when its line search fails); stops after
+    ``iterations``, or when the best loss has not improved by a fraction ``rel_tol`` over
+    ``patience`` iterations (0: never)."""
 
     name: str = "adam"
     learning_rate: float = 0.2
