@@ -24,11 +24,14 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import pathlib
+import platform
 import resource
 import sys
 import tempfile
 import time
 
+ROOT = pathlib.Path(__file__).resolve().parents[1]
 os.environ.setdefault("JAX_NUM_CPU_DEVICES", str(os.cpu_count() or 1))
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
@@ -274,6 +277,7 @@ def main() -> None:
     ap.add_argument("--block", type=int, default=2048)
     ap.add_argument("--t-final", type=float, default=None, help=argparse.SUPPRESS)
     ap.add_argument("--child-part", nargs=2, help=argparse.SUPPRESS)
+    ap.add_argument("--json", default=str(ROOT / "benchmarks" / "results" / "rollout.json"))
     args = ap.parse_args()
     B = args.batch or (512 if args.quick else 10_000)
     t_final = args.t_final or (2.0 if args.quick else 20.0)
@@ -363,6 +367,34 @@ def main() -> None:
           f"a = {a['tps']:.3g} (target >= 1.5e7)")
     print(f"peak memory (max RSS of this process): {rollout_rss:.2f} GB through (a), (b) and "
           f"(c); {peak_rss_gb():.2f} GB with the gradients")
+    steps = f"{B} trajectories of {t_final:g} s"
+    rows = [
+        {"what": f"batched rollout, {steps}, metrics only", "value":
+         f"{a['tps']:.3g} traj-steps/s", "target": ">= 1.5e7"},
+        {"what": "against the same loop as NumPy-vectorised RK4 (with metrics)",
+         "value": f"{a['tps'] / bm:.1f}x", "target": ">= 10x"},
+        {"what": "against scipy's solve_ivp (RK45, rtol 1e-8), library controller",
+         "value": f"{a['tps'] / c['library']['tps']:.0f}x", "target": ">= 2000x"},
+        {"what": "compile time of the batched rollout", "value": f"{a['compile']:.1f} s",
+         "target": "<= 10 s"},
+        {"what": "fj.simulate_batch's default diagnostics against \"basic\"",
+         "value": f"{dflt['batch_ratio']:.2f}", "target": f">= {TARGET_DEFAULT_RATIO:.2f}"},
+        {"what": "fj.simulate's default diagnostics against \"basic\"",
+         "value": f"{dflt['single_ratio']:.2f}", "target": f">= {TARGET_DEFAULT_RATIO:.2f}"},
+        {"what": f"best gradient against the forward rollout, B = {lB}",
+         "value": f"{best:.1f}x", "target": "<= 5x"},
+        {"what": "peak memory with the gradients", "value": f"{peak_rss_gb():.2f} GB",
+         "target": ""}]
+    if ap_ is not None:
+        rows.insert(1, {"what": "the same, one pinned single-device process per core",
+                        "value": f"{ap_['tps']:.3g} traj-steps/s", "target": ""})
+    out = pathlib.Path(args.json)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps({
+        "benchmark": "rollout", "quick": args.quick, "machine": platform.machine(),
+        "cores": os.cpu_count(), "command": "python benchmarks/rollout.py"
+        + (" --quick" if args.quick else ""), "rows": rows}, indent=1) + "\n")
+    print(f"written: {out}")
 
 
 if __name__ == "__main__":

@@ -379,6 +379,9 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, default=3, help="seeds of the race (default 3)")
     ap.add_argument("--skip", nargs="*", default=(),
                     choices=("race", "robust", "cost", "memory"))
+    ap.add_argument("--problems", nargs="*", default=None,
+                    help="race only these problems ('20' and/or '7'; default both; robust "
+                         "tuning needs '20')")
     ap.add_argument("--json", default=str(ROOT / "benchmarks" / "results" / "tuning.json"))
     ap.add_argument("--_memory", nargs=3, help=argparse.SUPPRESS)
     args = ap.parse_args()
@@ -401,6 +404,8 @@ def main() -> None:
         results = {}
         if "race" not in args.skip:
             for label, overrides in PROBLEMS.items():
+                if args.problems is not None and label.split()[0] not in args.problems:
+                    continue
                 results[label] = race_problem(label, overrides, args.seeds, args.quick, work)
                 race_report(label, results[label], rows)
         if "robust" not in args.skip and "20 parameters" in results:
