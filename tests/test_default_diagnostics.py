@@ -45,7 +45,7 @@ def test_the_default_grid_is_coarse_and_gives_the_same_theorem1_verdicts(runs):
     a, b = _verdicts(cfg, default.metrics), _verdicts(cfg, every.metrics)
     for name in a:
         np.testing.assert_array_equal(a[name], b[name], err_msg=name)
-    # both outcomes occur (paper-notes items 5 and 6): the z channel inside its envelope,
+    # both outcomes occur (docs/paper-notes.md items 5 and 6): the z channel inside its envelope,
     # the x channel, whose hypothesis fails, outside
     assert np.all(b["theorem1_z"]) and not np.any(b["theorem1_x"])
 
