@@ -197,7 +197,7 @@ def test_sigkill_then_the_same_command_gives_the_same_worst_json(tmp_path):
         "budget = 24", "budget = 40"))
     env = dict(os.environ, PYTHONPATH=str(ROOT), JAX_NUM_CPU_DEVICES="1",
                JAX_COMPILATION_CACHE_DIR=str(tmp_path / "cache"),
-               JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0")
+               JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0", FASJAX_COMPILATION_CACHE="1")
     ref = _cli(spec, tmp_path / "ref", env)
     assert ref.wait(timeout=600) == 0, ref.stderr.read()
     proc = _cli(spec, tmp_path / "run", env)

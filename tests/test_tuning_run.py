@@ -41,7 +41,7 @@ budget_factor = 0.5
 def _env(cache: Path) -> dict:
     env = dict(os.environ, PYTHONPATH=str(ROOT), JAX_NUM_CPU_DEVICES="1",
                JAX_COMPILATION_CACHE_DIR=str(cache),
-               JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0")
+               JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0", FASJAX_COMPILATION_CACHE="1")
     env.pop("XLA_FLAGS", None)
     return env
 
