@@ -326,6 +326,9 @@ def check_lemma2_V(name: str, Z: ArrayLike | Sequence[Any], poles: ArrayLike | S
     z = np.ravel(np.asarray(Z, dtype=complex))
     p = np.ravel(np.asarray(poles, dtype=complex))
     V = z[None, :] * p[None, :] ** np.arange(p.size)[:, None]  # [Z; Z F; ...] for F = diag(p)
-    if not np.isfinite(np.linalg.cond(V)) or np.linalg.cond(V) > 1e12:
-        raise ConfigError(f"{name}: V(Z, F) of eq. (24) is singular for Z = {tuple(np.real(Z))} "
-                          "(eq. 25 needs det V != 0); choose Z with no zero entry")
+    cond = np.linalg.cond(V)
+    if not np.isfinite(cond) or cond > 1e12:
+        raise ConfigError(f"{name}: V(Z, F) of eq. (24) is singular to working precision for "
+                          f"Z = {tuple(float(a) for a in np.real(Z))} (condition number "
+                          f"{cond:.3g} > 1e12; eq. 25 needs det V != 0): choose Z with no zero "
+                          "entry, and poles whose gaps are not tiny against their size")
