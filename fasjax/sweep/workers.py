@@ -31,6 +31,7 @@ import threading
 import time
 from typing import Any
 
+from .. import _budget
 from .._folder import make_folder
 from ..errors import FasjaxError, ResultsFolderError, SpecError
 from . import store
@@ -59,18 +60,6 @@ def schedulable_cpus() -> list[int]:
         return list(range(os.cpu_count() or 1))
 
 
-def _available_memory() -> int | None:
-    """Bytes of memory available (Linux ``MemAvailable``), or None where unknown."""
-    try:
-        with open("/proc/meminfo", encoding="ascii") as f:
-            for line in f:
-                if line.startswith("MemAvailable:"):
-                    return int(line.split()[1]) * 1024
-    except (OSError, ValueError, IndexError):
-        return None
-    return None
-
-
 def automatic_workers(worker_bytes: float = 0.0) -> int:
     """Workers for ``--workers auto``: one per schedulable core when JAX's default backend
     is the CPU (capped by the available memory, ``WORKER_MEMORY_BYTES`` or the estimated
@@ -81,7 +70,7 @@ def automatic_workers(worker_bytes: float = 0.0) -> int:
     if jax.default_backend() != "cpu":
         return 1
     n = len(schedulable_cpus())
-    memory = _available_memory()
+    memory = _budget.available_memory()
     if memory is not None:
         n = min(n, max(1, int(memory // max(WORKER_MEMORY_BYTES, worker_bytes))))
     return max(1, n)
