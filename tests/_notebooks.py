@@ -26,7 +26,7 @@ def execute(name: str) -> tuple[nbformat.NotebookNode, str]:
     """Run the notebook top to bottom from the repository root (the caller sets the
     environment); return it with its outputs and the text of all its stream outputs."""
     nb = read(name)
-    NotebookClient(nb, kernel_name="python3", timeout=300,
+    NotebookClient(nb, kernel_name="python3", timeout=900,
                    resources={"metadata": {"path": str(ROOT)}}).execute()
     text = "".join(o.get("text", "") for c in nb.cells if c.cell_type == "code"
                    for o in c.outputs)

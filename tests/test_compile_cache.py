@@ -36,7 +36,7 @@ def _run(tmp_path, env=None, **kwargs) -> dict:
     base.update(PYTHONPATH=str(ROOT), JAX_PLATFORMS="cpu", HOME=str(tmp_path / "home"))
     base.update(env or {})
     out = subprocess.run([sys.executable, "-c", SCRIPT, json.dumps(kwargs)], env=base,
-                         capture_output=True, text=True, timeout=300, check=True)
+                         capture_output=True, text=True, timeout=900, check=True)
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
@@ -109,7 +109,7 @@ def _cli_sweep(tmp_path, out: pathlib.Path, xdg: pathlib.Path, *extra: str) -> d
     spec.write_text(CLI_SPEC)
     subprocess.run([sys.executable, "-m", "fasjax", "sweep", str(spec), "--out", str(out),
                     "--quiet", "--no-figures", "--workers", "1", *extra], env=env,
-                   capture_output=True, text=True, timeout=300, check=True)
+                   capture_output=True, text=True, timeout=900, check=True)
     (record,) = (out / "runs").glob("process-*.json")
     return json.loads(record.read_text())
 

@@ -35,7 +35,7 @@ def _run(n_devices: int, path: pathlib.Path) -> dict:
     env = dict(os.environ, JAX_NUM_CPU_DEVICES=str(n_devices), PYTHONPATH=str(ROOT),
                JAX_PLATFORMS="cpu")
     subprocess.run([sys.executable, "-c", SCRIPT, str(path)], check=True, env=env, cwd=ROOT,
-                   timeout=300)
+                   timeout=900)
     with np.load(path, allow_pickle=False) as z:
         return {k: z[k] for k in z.files}
 

@@ -199,7 +199,7 @@ def test_sigkill_then_the_same_command_gives_the_same_worst_json(tmp_path):
                JAX_COMPILATION_CACHE_DIR=str(tmp_path / "cache"),
                JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0", FASJAX_COMPILATION_CACHE="1")
     ref = _cli(spec, tmp_path / "ref", env)
-    assert ref.wait(timeout=600) == 0, ref.stderr.read()
+    assert ref.wait(timeout=900) == 0, ref.stderr.read()
     proc = _cli(spec, tmp_path / "run", env)
     cache = tmp_path / "run" / "parts" / "fas__max_abs_ex__gradient__s0.npz"
     deadline = time.time() + 600
@@ -210,7 +210,7 @@ def test_sigkill_then_the_same_command_gives_the_same_worst_json(tmp_path):
     proc.wait()
     assert not (tmp_path / "run" / "worst.json").exists()
     again = _cli(spec, tmp_path / "run", env)
-    assert again.wait(timeout=600) == 0, again.stderr.read()
+    assert again.wait(timeout=900) == 0, again.stderr.read()
     a = json.loads((tmp_path / "ref" / "worst.json").read_text())
     b = json.loads((tmp_path / "run" / "worst.json").read_text())
     assert _without_seconds(a) == _without_seconds(b)

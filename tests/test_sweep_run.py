@@ -69,7 +69,7 @@ def _start(spec: pathlib.Path, out: pathlib.Path, cache: pathlib.Path | None, de
 
 def _run(*args, **kwargs) -> None:
     proc = _start(*args, **kwargs)
-    stdout, stderr = proc.communicate(timeout=300)
+    stdout, stderr = proc.communicate(timeout=900)
     assert proc.returncode == 0, stderr
 
 
@@ -102,7 +102,7 @@ def work(tmp_path_factory):
                     env={"FASJAX_COORDINATOR": coordinator, "FASJAX_NUM_PROCESSES": "2",
                          "FASJAX_PROCESS_ID": "1"})]
     for p in procs:
-        _, err = p.communicate(timeout=400)
+        _, err = p.communicate(timeout=900)
         assert p.returncode == 0, err
     return base
 

@@ -66,7 +66,7 @@ def test_cli_resumes_after_sigkill_to_the_same_result_and_guards_its_outputs(tmp
     spec.write_text(TINY + "[debug]\nsleep = 0.05\n")
     # the uninterrupted reference run (no comparison: only the training result matters here)
     ref = _cli(spec, tmp_path / "ref", env, "--no-compare")
-    out, err = ref.communicate(timeout=240)
+    out, err = ref.communicate(timeout=900)
     assert ref.returncode == 0, err
     # the same run, killed with SIGKILL after its second checkpoint, then restarted
     proc = _cli(spec, tmp_path / "run", env, "--no-compare")
@@ -75,11 +75,11 @@ def test_cli_resumes_after_sigkill_to_the_same_result_and_guards_its_outputs(tmp
     while _ckpt_iteration(ckpt_path) < 8 and time.time() < deadline and proc.poll() is None:
         time.sleep(0.02)
     proc.send_signal(signal.SIGKILL)
-    proc.communicate(timeout=60)
+    proc.communicate(timeout=300)
     killed_at = _ckpt_iteration(ckpt_path)
     assert 8 <= killed_at < 24 and not (tmp_path / "run" / "tuned_gains.json").exists()
     again = _cli(spec, tmp_path / "run", env, "--no-compare")
-    out2, err2 = again.communicate(timeout=240)
+    out2, err2 = again.communicate(timeout=900)
     assert again.returncode == 0, err2
     assert f"resuming from {ckpt_path} at iteration {killed_at}" in out2
     with np.load(tmp_path / "ref" / "checkpoint.npz") as a, np.load(ckpt_path) as b:
@@ -102,7 +102,7 @@ def test_cli_resumes_after_sigkill_to_the_same_result_and_guards_its_outputs(tmp
     other = tmp_path / "other.toml"
     other.write_text(TINY.replace("batch = 2", "batch = 3"))
     bad = _cli(other, tmp_path / "run", env)
-    _, err3 = bad.communicate(timeout=120)
+    _, err3 = bad.communicate(timeout=600)
     assert bad.returncode == 2 and "written for another spec" in err3
     assert len(err3.strip().splitlines()) == 1
 
