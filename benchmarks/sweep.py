@@ -32,6 +32,7 @@ import argparse
 import json
 import os
 import pathlib
+import platform
 import re
 import resource
 import subprocess
@@ -231,9 +232,10 @@ def _compile_s(full: dict) -> float:
     return max(r.get("compile_s", float("nan")) for r in full["records"])
 
 
-def families_section(a: argparse.Namespace) -> None:
+def families_section(a: argparse.Namespace) -> list[dict[str, str]]:
     """Each family of ``examples/sweep_paper.toml`` alone, the spec without sensor noise and
-    whole, against the bare per-core rollout; compile times; the 10^6 extrapolation."""
+    whole, against the bare per-core rollout; compile times; the 10^6 extrapolation. Returns
+    the headline rows (what, value, target) for the JSON record."""
     head, fams = _example_sections(EXAMPLES / "sweep_paper.toml")
     samples = a.samples or (1024 if a.quick else 16_384)
     top: dict[str, Any] = dict(samples=samples, controllers=["fas"], worst=0)
@@ -297,10 +299,25 @@ def families_section(a: argparse.Namespace) -> None:
           f"with the persistent cache {_compile_s(warm):.1f} s "
           f"({min(r.get('compile_cache_hits', 0) for r in warm['records'])} cache hits per "
           "worker)")
+    million = (full_fixed + 1e6 / full_rate) / 60
     print(f"  extrapolated 10^6 rollouts of the example spec: "
-          f"{(full_fixed + 1e6 / full_rate) / 60:.1f} min (start-up, compile and summary "
+          f"{million:.1f} min (start-up, compile and summary "
           f"{full_fixed:.1f} s; target <= {TARGET_MILLION_MIN:.0f} min)")
     _load_warning()
+    return [
+        {"what": "examples/sweep_paper.toml against the same spec without sensor noise",
+         "value": f"{ratio:.2f}", "target": f">= {TARGET_NOISE_RATIO:.2f}"},
+        {"what": "examples/sweep_paper.toml, steady rate",
+         "value": f"{full_rate:.1f} traj/s ({full_rate / bare_rate:.2f} of the bare rollout)",
+         "target": ""},
+        {"what": "first chunk's compile time, sweep_paper.toml / sweep_grid.toml",
+         "value": f"{_compile_s(rows[-1][1]):.1f} s / {_compile_s(grid_run):.1f} s",
+         "target": f"<= {TARGET_COMPILE_S:.0f} s"},
+        {"what": "first chunk's compile time, sweep_paper.toml from the persistent cache",
+         "value": f"{_compile_s(warm):.1f} s", "target": f"<= {TARGET_COMPILE_S:.0f} s"},
+        {"what": f"10^6 rollouts of sweep_paper.toml ({head_spec.horizon:g} s), "
+                 "extrapolated",
+         "value": f"{million:.1f} min", "target": f"<= {TARGET_MILLION_MIN:.0f} min"}]
 
 
 def _load_warning() -> None:
@@ -324,6 +341,9 @@ def main() -> None:
                    help="x-channel diagnostics every n-th step (default 10, as the example spec)")
     p.add_argument("--diagnostics", default="lyapunov", choices=("basic", "lyapunov", "full"),
                    help="metrics computed (default lyapunov: the Theorem 1 check in x too)")
+    p.add_argument("--json", default=str(ROOT / "benchmarks" / "results" / "sweep.json"),
+                   help="where the headline figures are written (default "
+                        "benchmarks/results/sweep.json)")
     p.add_argument("--child-sweep", nargs=3, help=argparse.SUPPRESS)
     p.add_argument("--child-cache", help=argparse.SUPPRESS)
     p.add_argument("--child-bare", nargs=3, help=argparse.SUPPRESS)
@@ -332,14 +352,25 @@ def main() -> None:
         return child_sweep(*a.child_sweep, cache=a.child_cache)
     if a.child_bare:
         return child_bare(*a.child_bare)
+    rows: list[dict[str, str]] = []
     if a.section in ("all", "overhead"):
-        overhead_section(a)
+        rows += overhead_section(a)
     if a.section in ("all", "families"):
-        families_section(a)
+        rows += families_section(a)
+    out = pathlib.Path(a.json)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps({
+        "benchmark": "sweep", "quick": a.quick, "section": a.section,
+        "machine": platform.machine(), "cores": len(schedulable_cpus()),
+        "load_average": round(os.getloadavg()[0], 1),
+        "command": " ".join(["python", "benchmarks/sweep.py", *sys.argv[1:]]),
+        "rows": rows}, indent=1) + "\n")
+    print(f"written: {out}")
 
 
-def overhead_section(a: argparse.Namespace) -> None:
-    """The sweep against the bare rollout of the same batch (chunking and I/O)."""
+def overhead_section(a: argparse.Namespace) -> list[dict[str, str]]:
+    """The sweep against the bare rollout of the same batch (chunking and I/O). Returns the
+    headline rows (what, value, target) for the JSON record."""
     samples = a.samples or (512 if a.quick else 10_000)
     horizon = a.horizon or (2.0 if a.quick else 20.0)
     chunk = a.chunk_size or (128 if a.quick else 2048)
@@ -402,6 +433,18 @@ def overhead_section(a: argparse.Namespace) -> None:
     print(f"  extrapolated 10^6 trajectories of this length: {million_min:.1f} min "
           f"(target <= {TARGET_MILLION_MIN:.0f} min for 20 s at 1 ms)")
     _load_warning()
+    wall_overhead = bare_pc["n"] / bare_pc["wall_s"] / rate - 1.0
+    return [
+        {"what": f"fasjax sweep, {samples} x {horizon:g} s, steady rate",
+         "value": f"{rate:.1f} traj/s ({rate * steps:.3g} traj-steps/s)", "target": ""},
+        {"what": "overhead of chunking and I/O against the bare rollout in the same "
+                 "per-core processes",
+         "value": f"{100 * wall_overhead:+.1f} %", "target": f"<= {100 * TARGET_OVERHEAD:.0f} %"},
+        {"what": "peak memory, default sweep (coordinator + workers)",
+         "value": f"{full['maxrss_mb'] + n_workers * full['worker_maxrss_mb']:.0f} MB",
+         "target": f"<= {TARGET_MEMORY_MB} MB"},
+        {"what": f"10^6 trajectories of {horizon:g} s at dt {a.dt:g} s, extrapolated",
+         "value": f"{million_min:.1f} min", "target": f"<= {TARGET_MILLION_MIN:.0f} min"}]
 
 
 if __name__ == "__main__":
