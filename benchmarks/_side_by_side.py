@@ -44,3 +44,23 @@ def run_children(commands: list[list[str]], env: dict[str, str], what: str) -> l
             sys.exit(f"benchmark child {what} failed:\n{stderr}")
         outs.append(json.loads(stdout.strip().splitlines()[-1]))
     return outs
+
+
+def machine() -> str:
+    """The machine in words: CPU model, cores this process may use, widest vector ISA."""
+    import platform
+
+    model, flags = platform.processor() or platform.machine(), set()
+    try:
+        for line in pathlib.Path("/proc/cpuinfo").read_text().splitlines():
+            key, _, value = line.partition(":")
+            if key.strip() == "model name":
+                model = value.strip()
+            elif key.strip() == "flags":
+                flags = set(value.split())
+    except OSError:
+        pass
+    isa = ("AVX-512" if "avx512f" in flags else "AVX2" if "avx2" in flags
+           else "AVX" if "avx" in flags else "")
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    return f"{model}, {cores} cores" + (f", {isa}" if isa else "")

@@ -25,7 +25,6 @@ import argparse
 import json
 import os
 import pathlib
-import platform
 import resource
 import sys
 import tempfile
@@ -391,7 +390,7 @@ def main() -> None:
     out = pathlib.Path(args.json)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps({
-        "benchmark": "rollout", "quick": args.quick, "machine": platform.machine(),
+        "benchmark": "rollout", "quick": args.quick, "machine": _side_by_side.machine(),
         "cores": os.cpu_count(), "command": "python benchmarks/rollout.py"
         + (" --quick" if args.quick else ""), "rows": rows}, indent=1) + "\n")
     print(f"written: {out}")

@@ -32,7 +32,6 @@ import argparse
 import json
 import os
 import pathlib
-import platform
 import re
 import resource
 import subprocess
@@ -361,7 +360,7 @@ def main() -> None:
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps({
         "benchmark": "sweep", "quick": a.quick, "section": a.section,
-        "machine": platform.machine(), "cores": len(schedulable_cpus()),
+        "machine": _side_by_side.machine(), "cores": len(schedulable_cpus()),
         "load_average": round(os.getloadavg()[0], 1),
         "command": " ".join(["python", "benchmarks/sweep.py", *sys.argv[1:]]),
         "rows": rows}, indent=1) + "\n")
