@@ -47,7 +47,8 @@ def run_children(commands: list[list[str]], env: dict[str, str], what: str) -> l
 
 
 def machine() -> str:
-    """The machine in words: CPU model, cores this process may use, widest vector ISA."""
+    """The machine in words: the CPU model and its widest vector ISA (the results files
+    carry the number of cores beside it)."""
     import platform
 
     model, flags = platform.processor() or platform.machine(), set()
@@ -62,5 +63,4 @@ def machine() -> str:
         pass
     isa = ("AVX-512" if "avx512f" in flags else "AVX2" if "avx2" in flags
            else "AVX" if "avx" in flags else "")
-    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
-    return f"{model}, {cores} cores" + (f", {isa}" if isa else "")
+    return model + (f", {isa}" if isa else "")
