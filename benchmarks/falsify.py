@@ -25,7 +25,6 @@ import json
 import math
 import os
 import pathlib
-import platform
 import sys
 import tempfile
 import time
@@ -34,6 +33,7 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 os.environ.setdefault("JAX_NUM_CPU_DEVICES", str(os.cpu_count() or 1))
 
+import _side_by_side  # noqa: E402
 import numpy as np  # noqa: E402
 
 from fasjax import falsify as fz  # noqa: E402
@@ -151,7 +151,7 @@ def main() -> None:
     print(f"falsify benchmark: {pathlib.Path(args.spec).name}, property {prop.name} "
           f"(threshold {prop.threshold:g}, t >= {prop.t_start:g} s), {spec['horizon']:g} s at "
           f"dt {spec['dt']:g}, {len(spec['seeds'])} seeds, budget {budgets[-1]} rollouts per "
-          f"search, batch {spec['batch']}; {platform.processor() or platform.machine()}, "
+          f"search, batch {spec['batch']}; {_side_by_side.machine()}, "
           f"{os.cpu_count()} cores", flush=True)
     t0 = time.perf_counter()
     costs = gradient_costs(spec, prop)
@@ -197,7 +197,7 @@ def main() -> None:
     out.write_text(json.dumps({"benchmark": "falsify", "command": command,
                                "spec": pathlib.Path(args.spec).name,
                                "quick": args.quick, "horizon": spec["horizon"], "dt": spec["dt"],
-                               "t_start": prop.t_start, "machine": platform.machine(),
+                               "t_start": prop.t_start, "machine": _side_by_side.machine(),
                                "cores": os.cpu_count(), "gradient_cost": costs,
                                "best_value": best_all, "methods": rows, "verdicts": verdicts},
                               indent=2, default=str) + "\n")

@@ -372,7 +372,7 @@ def peak_memory(batch: int, steps: int) -> None:
 
 
 def main() -> None:
-    import platform
+    import _side_by_side
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--quick", action="store_true", help="small sizes for a quick check")
@@ -392,7 +392,7 @@ def main() -> None:
         batch, t_final, repeats, mem_batch, mem_steps = 32, 2.0, 3, 32, 2000
     else:
         batch, t_final, repeats, mem_batch, mem_steps = 256, 10.0, 5, 256, 20000
-    machine = f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores"
+    machine = f"{_side_by_side.machine()}, {os.cpu_count()} cores"
     print(f"tuning benchmark ({'quick' if args.quick else 'full'}), {machine}")
     rows: list[dict] = []
     # memory first: a child's ru_maxrss starts from the parent's RSS at fork, so the parent

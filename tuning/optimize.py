@@ -228,6 +228,18 @@ def _line_search(problem: Problem, state: ckpt.TrainState, loss: float, grad: np
     return None, tried
 
 
+def _retreat(problem: Problem, state: ckpt.TrainState, opt: optax.GradientTransformation,
+             factor: float) -> None:
+    """Back to the best point so far with the trust region scaled by ``factor``, the
+    optimiser's moments reset and the evaluation just spent counted as a rejection."""
+    assert state.best_theta is not None
+    state.calls += problem.batch * state.gradient_cost
+    state.theta = state.best_theta.copy()
+    state.opt_state = opt.init(jnp.asarray(state.theta, jnp.float64))
+    state.trust *= factor
+    state.rejections += 1
+
+
 def _iterate(problem: Problem, state: ckpt.TrainState, opt: optax.GradientTransformation,
              schedule: optax.Schedule, path: pathlib.Path, h: str, bar: Any) -> None:
     spec = problem.spec
@@ -244,26 +256,18 @@ def _iterate(problem: Problem, state: ckpt.TrainState, opt: optax.GradientTransf
                 state.rejections + 1 >= o.max_rejections:
             raise _non_finite(what, it, loss, path, h)
         # a step landed where a rollout overflows: back to the best point, with a shorter step
-        state.calls += problem.batch * state.gradient_cost
-        state.theta = best.copy()
-        state.opt_state = opt.init(jnp.asarray(state.theta, jnp.float64))
-        state.trust *= 0.5
-        state.rejections += 1
+        _retreat(problem, state, opt, 0.5)
         return
     if spec.constraint.keep_feasible and parts.get("violation", 0.0) > 0.0 and \
             state.best_feasible and state.best_theta is not None and \
             not np.array_equal(state.best_theta, state.theta):
         # the last step left the input bound: back to the best feasible point, a shorter step
-        state.calls += problem.batch * state.gradient_cost
         row = _row(problem, it, state.theta, loss, grad, parts, math.nan, False, state.trust,
-                   state.calls)
+                   state.calls + problem.batch * state.gradient_cost)
         row["seconds"] = time.perf_counter() - t0
         for k, v in row.items():
             state.history.setdefault(k, []).append(v)
-        state.theta = state.best_theta.copy()
-        state.opt_state = opt.init(jnp.asarray(state.theta, jnp.float64))
-        state.trust *= 0.25  # the acceptance before doubled it: net, half the last step
-        state.rejections += 1
+        _retreat(problem, state, opt, 0.25)  # the acceptance before doubled the trust
         if state.rejections >= o.max_rejections:
             state.stop_reason = "rejections"
         state.iteration = it + 1
