@@ -10,17 +10,28 @@ import tempfile
 import jax
 import pytest
 
+from fasjax._compile_cache import enable_compilation_cache
+
 jax.config.update("jax_enable_x64", True)
 jax.config.update("jax_numpy_dtype_promotion", "strict")
 
-# the command line's persistent compilation cache (on by default) stays off in this process
-# and the subprocesses that inherit its environment, so that every compilation is a fresh
-# one and nothing is written to the user's cache; tests/test_compile_cache.py and the
-# resume tests turn it on in their own processes. Any cache folder that is made belongs to
-# the session, not to the user.
-os.environ["FASJAX_COMPILATION_CACHE"] = "0"
-os.environ["XDG_CACHE_HOME"] = tempfile.mkdtemp(prefix="fasjax-test-cache-")
-atexit.register(shutil.rmtree, os.environ["XDG_CACHE_HOME"], True)
+# One folder per test session, shared by pytest-xdist's workers (they inherit the variable
+# from the controlling process): the user's cache folder is never touched, and JAX's
+# persistent compilation cache lives there, on in this process and in every subprocess
+# that inherits the environment, so that a program compiled by one test (a CLI run, a
+# worker's rollout) loads from disk in the next instead of compiling again. Tests of the
+# cache itself (tests/test_compile_cache.py) and the resume tests give their processes
+# their own folders.
+if not os.environ.get("FASJAX_TEST_SESSION_DIR"):
+    os.environ["FASJAX_TEST_SESSION_DIR"] = tempfile.mkdtemp(prefix="fasjax-test-session-")
+    atexit.register(shutil.rmtree, os.environ["FASJAX_TEST_SESSION_DIR"], True)
+_SESSION = pathlib.Path(os.environ["FASJAX_TEST_SESSION_DIR"])
+os.environ["XDG_CACHE_HOME"] = str(_SESSION / "xdg")
+os.environ.pop("FASJAX_COMPILATION_CACHE", None)
+enable_compilation_cache(_SESSION / "jax")
+# only programs that take a second or more to compile are written here (the CLI writes all)
+jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"] = "1"
 
 
 def _map_limit() -> int | None:

@@ -72,21 +72,27 @@ def test_stages_gradient_matches_checkpoint_and_central_differences(diagnostics)
 def test_stages_gradient_reaches_scenarios_reference_and_step():
     """Cotangents of a per-trajectory leaf (disturbance amplitudes), of a reference parameter
     (through the reference table) and of the step h (through time and RK4's weights)."""
-    p0 = P0
-    g_amp = jax.grad(lambda a: _loss(p0, "stages", amp=a))(jnp.asarray(AMP))
-    np.testing.assert_allclose(g_amp, jax.grad(lambda a: _loss(p0, "checkpoint", amp=a))(
-        jnp.asarray(AMP)), rtol=1e-9, atol=1e-13)
-    np.testing.assert_allclose(g_amp, _central(lambda a: _loss(p0, "checkpoint", amp=a), AMP),
-                               rtol=3e-5, atol=1e-9)
-    for name, x0 in (("ref_amp", 1.0), ("dt", 2e-3)):
-        def f(v, adjoint, name=name):
-            return _loss(p0, adjoint, **{name: v})
+    def f(amp, ref_amp, dt, adjoint):
+        return _loss(P0, adjoint, amp=amp, ref_amp=ref_amp, dt=dt)
 
-        g = jax.grad(lambda v: f(v, "stages"))(jnp.float64(x0))
-        np.testing.assert_allclose(g, jax.grad(lambda v: f(v, "checkpoint"))(jnp.float64(x0)),
-                                   rtol=1e-9, err_msg=name)
+    # one program per adjoint for the three cotangents, one forward program for the differences
+    point = (jnp.asarray(AMP), jnp.float64(1.0), jnp.float64(2e-3))
+    g_stages = jax.grad(lambda *a: f(*a, "stages"), argnums=(0, 1, 2))(*point)
+    g_ckpt = jax.grad(lambda *a: f(*a, "checkpoint"), argnums=(0, 1, 2))(*point)
+    forward = jax.jit(lambda *a: f(*a, "checkpoint"))
+    np.testing.assert_allclose(g_stages[0], g_ckpt[0], rtol=1e-9, atol=1e-13)
+    np.testing.assert_allclose(g_stages[0], _central(lambda a: forward(a, *point[1:]), AMP),
+                               rtol=3e-5, atol=1e-9)
+    for i, name in ((1, "ref_amp"), (2, "dt")):
+        g = g_stages[i]
+        np.testing.assert_allclose(g, g_ckpt[i], rtol=1e-9, err_msg=name)
+        x0 = float(point[i])
         h = 1e-6 * x0
-        fd = (f(x0 + h, "checkpoint") - f(x0 - h, "checkpoint")) / (2 * h)
+
+        def at(v, i=i):
+            return forward(*(jnp.float64(v) if k == i else a for k, a in enumerate(point)))
+
+        fd = (at(x0 + h) - at(x0 - h)) / (2 * h)
         np.testing.assert_allclose(g, fd, rtol=1e-4, err_msg=name)
 
 

@@ -55,7 +55,7 @@ def _env(devices: int, cache: pathlib.Path | None) -> dict:
     env.update(PYTHONPATH=str(ROOT), JAX_NUM_CPU_DEVICES=str(devices))
     if cache is not None:
         env["JAX_COMPILATION_CACHE_DIR"] = str(cache)
-        env["FASJAX_COMPILATION_CACHE"] = "1"  # this test session turns it off
+        env["FASJAX_COMPILATION_CACHE"] = "1"  # its own folder, not the session's
     return env
 
 
