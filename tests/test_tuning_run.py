@@ -151,6 +151,37 @@ def test_rejected_step_keeps_theta_and_optimiser_state_and_halves_the_step(tiny_
         prob.theta0)[0]
 
 
+@pytest.mark.parametrize("input_bound", ["augmented_lagrangian", "none"])
+def test_keep_feasible_keeps_the_bound_only_where_the_spec_sets_one(tiny_problem, tmp_path,
+                                                                    input_bound):
+    """An analytic loss whose minimum lies beyond the input bound (any rise of the first
+    parameter exceeds it): with a bound, ``keep_feasible`` takes every step that leaves it
+    back and the best point stays feasible; with ``input_bound = "none"`` nothing is
+    infeasible and the run descends towards the unconstrained minimum."""
+    theta0 = tiny_problem.theta0.copy()
+    target = theta0 + 1.0
+
+    def f(th):
+        return float(np.sum((th - target) ** 2))
+
+    prob = tiny_problem
+    prob.value_and_grad = lambda th, mode=None: (
+        f(th), 2 * (th - target), {"objective": f(th), "violation": max(0.0, th[0] - theta0[0])})
+    spec = prob.spec
+    prob.spec = dataclasses.replace(
+        spec, constraint=dataclasses.replace(spec.constraint, input_bound=input_bound,
+                                             keep_feasible=True),
+        optimizer=dataclasses.replace(spec.optimizer, iterations=40, max_rejections=40))
+    state = optimize.train(prob, tmp_path, progress=False, log=lambda s: None)
+    assert state.best_theta is not None
+    if input_bound == "none":
+        assert state.best_loss < 0.25 * f(theta0)
+        assert state.best_theta[0] > theta0[0] + 0.5
+    else:
+        assert state.best_feasible and state.best_theta[0] <= theta0[0]
+        assert 0.0 in state.history["accepted"]  # steps were taken back
+
+
 def test_one_non_finite_loss_after_a_step_sends_theta_back_to_the_best_point(tiny_problem,
                                                                              tmp_path):
     count = {"n": 0}

@@ -258,7 +258,10 @@ def _iterate(problem: Problem, state: ckpt.TrainState, opt: optax.GradientTransf
         # a step landed where a rollout overflows: back to the best point, with a shorter step
         _retreat(problem, state, opt, 0.5)
         return
-    if spec.constraint.keep_feasible and parts.get("violation", 0.0) > 0.0 and \
+    # the input bound's excess at theta; with input_bound = "none" there is no bound to keep
+    bounded = spec.constraint.input_bound != "none"
+    violation = parts.get("violation", 0.0) if bounded else 0.0
+    if spec.constraint.keep_feasible and violation > 0.0 and \
             state.best_feasible and state.best_theta is not None and \
             not np.array_equal(state.best_theta, state.theta):
         # the last step left the input bound: back to the best feasible point, a shorter step
@@ -293,7 +296,7 @@ def _iterate(problem: Problem, state: ckpt.TrainState, opt: optax.GradientTransf
     row["seconds"] = time.perf_counter() - t0
     for k, v in row.items():
         state.history.setdefault(k, []).append(v)
-    _keep_best(state, parts, loss, it, o.rel_tol)
+    _keep_best(state, parts, loss, it, o.rel_tol, feasible=violation <= 0.0)
     if accepted:
         assert proposal is not None
         state.theta, state.opt_state = proposal, new_opt
@@ -327,11 +330,11 @@ def _iterate(problem: Problem, state: ckpt.TrainState, opt: optax.GradientTransf
 
 
 def _keep_best(state: ckpt.TrainState, parts: dict[str, float], loss: float, it: int,
-               rel_tol: float) -> None:
-    """The best iterate: feasible (no input peak beyond its bound) with the lowest loss
-    terms, else the lowest loss terms plus quadratic penalty."""
+               rel_tol: float, *, feasible: bool) -> None:
+    """The best iterate: feasible (no input peak beyond its bound; every iterate is when the
+    spec sets no bound) with the lowest loss terms, else the lowest loss terms plus
+    quadratic penalty."""
     score = parts.get("objective", loss)
-    feasible = parts.get("violation", 0.0) <= 0.0
     merit = score + parts.get("penalty", 0.0)
     if state.best_feasible:
         better = feasible and score < state.best_loss

@@ -129,7 +129,8 @@ class Constraint:
     ``rho`` the penalty weight; ``smooth_p`` the exponent of the smooth peaks (upper bounds of
     the peaks). ``keep_feasible``: once an iterate keeps the bound, an iterate that leaves it
     sends the run back to the best feasible point with a step a quarter as long (the robust
-    rounds use it: their steps start on the bound)."""
+    rounds use it: their steps start on the bound). With "none" no iterate is infeasible:
+    neither the best point nor ``keep_feasible`` looks at the input peaks."""
 
     input_bound: str = "augmented_lagrangian"
     rho: float = 100.0
