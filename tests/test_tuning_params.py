@@ -7,6 +7,7 @@ import pytest
 
 import fasjax as fj
 from tuning.params import PoleMap
+from tuning.spec import Params
 
 
 @pytest.mark.parametrize("gap_map", ["softplus", "log"])
@@ -17,7 +18,8 @@ from tuning.params import PoleMap
 ])
 def test_start_is_reproduced_exactly(gap_map, forms, x, z):
     pm, theta = PoleMap.from_start(x, z, 3e-4, 1.0, x_form=forms[0], z_form=forms[1],
-                                   gap_map=gap_map)
+                                   gap_map=gap_map, per_channel_epsilon=False, tune_mu=False,
+                                   tune_Q=False)
     v = pm.values(theta)
     assert sorted(v["x_poles"], key=lambda p: (complex(p).real, complex(p).imag)) == \
         pytest.approx(sorted(x, key=lambda p: (p.real, p.imag)), abs=1e-12)
@@ -33,7 +35,8 @@ def test_every_theta_satisfies_condition1_and_the_core_accepts_it(gap_map, forms
     x = (-1, -1.5, -2, -2.5) if forms[0] == "real" else (-1 + 1j, -1 - 1j, -2 + 1j, -2 - 1j)
     z = (-1, -1.5) if forms[1] == "real" else (-1 + 1j, -1 - 1j)
     pm, theta0 = PoleMap.from_start(x, z, 1e-5, 0.8, x_form=forms[0], z_form=forms[1],
-                                    gap_map=gap_map, tune_mu=True, margin=0.1, min_gap=0.2)
+                                    gap_map=gap_map, tune_mu=True, margin=0.1, min_gap=0.2,
+                                    per_channel_epsilon=False, tune_Q=False)
     rng = np.random.default_rng(0)
     for _ in range(40):
         theta = theta0 + rng.normal(0.0, 2.0, theta0.shape)
@@ -68,4 +71,4 @@ def test_bad_start_values():
     with pytest.raises(ValueError, match="conjugate pair"):
         PoleMap.from_start((-1, -2, -3, -4), (-1 + 1j, -2), 1e-5, 1.0, z_form="complex")
     with pytest.raises(ValueError, match="x_form must be one of"):
-        PoleMap(x_form="mixed")
+        PoleMap(Params(x_form="mixed"), 1.0)

@@ -42,6 +42,8 @@ from jax import Array
 from fasjax._simulate import _finite_positive  # the same check and message as the core
 from fasjax.errors import SpecError
 
+from .spec import Params
+
 FORMS: tuple[str, ...] = ("real", "complex")
 GAP_MAPS: tuple[str, ...] = ("abs", "softplus", "log")
 
@@ -101,35 +103,18 @@ class PoleMap:
     """Static description of the parameter vector (hashable: usable as a jit static arg).
 
     Attributes:
-        x_form, z_form: "real" (x: 4 real eigenvalues, z: 2) or "complex" (x: two conjugate
-            pairs, z: one pair).
-        gap_map: "abs", "softplus" or "log" (the gap function g).
-        margin: 1/s kept between the rightmost real part and Condition 1's line -mu/2.
-        min_gap: 1/s, the least separation of the real parts (and 2 x the least |Im|).
-        tune_epsilon: eps is a parameter (else fixed at ``epsilon``).
-        per_channel_epsilon: eps_x and eps_z are two parameters (else one eps for both).
-        tune_mu: mu is a parameter (else fixed at ``mu``).
-        tune_Q: Q_x and Q_z are parameters (Cholesky factors, Q_00 = 1; else fixed, identity
-            or ``Q_x``, ``Q_z``).
-        epsilon, mu: the fixed values (or, when tuned, ignored after :meth:`from_start`);
-            ``epsilon`` may be a pair (eps_x, eps_z).
+        params: the parametrisation and its start (:class:`tuning.spec.Params`: the forms,
+            the gap function, the margins, which parts of the design are tuned, the starting
+            eps); its settings are read through the properties of the same names.
+        mu: 1/s, the fixed value (or, when tuned, ignored after :meth:`from_params`).
         Q_x, Q_z: the fixed weights when not tuned (None: identity).
-        x_scale, z_scale: the starting gaps s_k (set by :meth:`from_start`).
+        x_scale, z_scale: the starting gaps s_k (set by :meth:`from_params`).
     """
 
-    x_form: str = "real"
-    z_form: str = "real"
-    gap_map: str = "softplus"
-    margin: float = 0.05
-    min_gap: float = 0.05
-    tune_epsilon: bool = True
-    tune_mu: bool = False
-    epsilon: Any = 1e-5
-    mu: float = 1.0
+    params: Params
+    mu: float
     x_scale: tuple[float, ...] = (1.0, 1.0, 1.0, 1.0)
     z_scale: tuple[float, ...] = (1.0, 1.0)
-    per_channel_epsilon: bool = False
-    tune_Q: bool = False
     Q_x: Any = None
     Q_z: Any = None
 
@@ -139,8 +124,6 @@ class PoleMap:
             if v is not None:
                 object.__setattr__(self, name, tuple(tuple(float(a) for a in row)
                                                      for row in np.asarray(v, float)))
-        if isinstance(self.epsilon, list | np.ndarray):
-            object.__setattr__(self, "epsilon", tuple(float(e) for e in self.epsilon))
         for name in ("x_form", "z_form"):
             if getattr(self, name) not in FORMS:
                 raise SpecError(f"{name} must be one of {FORMS}, got {getattr(self, name)!r}")
@@ -151,6 +134,48 @@ class PoleMap:
                 [("epsilon", e) for e in eps]:
             if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
                 raise SpecError(f"{name} must be a finite number > 0, got {v!r}")
+
+    # ---- the settings of :attr:`params` -------------------------------------------------
+    @property
+    def x_form(self) -> str:
+        return self.params.x_form
+
+    @property
+    def z_form(self) -> str:
+        return self.params.z_form
+
+    @property
+    def gap_map(self) -> str:
+        return self.params.gap_map
+
+    @property
+    def margin(self) -> float:
+        return self.params.margin
+
+    @property
+    def min_gap(self) -> float:
+        return self.params.min_gap
+
+    @property
+    def tune_epsilon(self) -> bool:
+        return self.params.tune_epsilon
+
+    @property
+    def per_channel_epsilon(self) -> bool:
+        return self.params.per_channel_epsilon
+
+    @property
+    def tune_mu(self) -> bool:
+        return self.params.tune_mu
+
+    @property
+    def tune_Q(self) -> bool:
+        return self.params.tune_Q
+
+    @property
+    def epsilon(self) -> Any:
+        """The fixed eps (or, when tuned, the start): one value or the pair (eps_x, eps_z)."""
+        return self.params.start_epsilon
 
     # ---- layout --------------------------------------------------------------------------
     @property
@@ -238,32 +263,30 @@ class PoleMap:
 
     # ---- starting point -----------------------------------------------------------------
     @classmethod
-    def from_start(cls, x_poles: Sequence[Any], z_poles: Sequence[Any], epsilon: Any,
-                   mu: float, **settings: Any) -> tuple[PoleMap, np.ndarray]:
-        """The map whose scales are the starting gaps, and theta0 reproducing the start.
+    def from_params(cls, params: Params, mu: float, Q_x: Any = None,
+                    Q_z: Any = None) -> tuple[PoleMap, np.ndarray]:
+        """The map of ``params`` whose scales are the starting gaps, and theta0 reproducing
+        the start (``params``' eigenvalues and eps, ``mu``, the weights ``Q_x``, ``Q_z``).
 
-        ``epsilon`` is one value or the pair (eps_x, eps_z); ``Q_x``, ``Q_z`` (settings) the
-        starting weights (None: identity; with ``tune_Q`` they are normalised to Q_00 = 1).
-        Raises SpecError (naming the parameter) if the start is outside the feasible set:
-        Condition 1 with ``margin``, real parts separated by more than ``min_gap``, complex
-        poles in conjugate pairs with |Im| > min_gap/2, eps > 0, mu > 0.
+        ``Q_x``, ``Q_z`` are the starting weights (None: identity; with ``tune_Q`` they are
+        normalised to Q_00 = 1). Raises SpecError (naming the parameter) if the start is
+        outside the feasible set: Condition 1 with ``margin``, real parts separated by more
+        than ``min_gap``, complex poles in conjugate pairs with |Im| > min_gap/2, eps > 0,
+        mu > 0.
         """
-        pair = isinstance(epsilon, tuple | list) and len(epsilon) == 2
-        eps = (tuple(_finite_positive(f"epsilon_{c}", e) for c, e in zip("xz", epsilon,
-                                                                          strict=True))
-               if pair else _finite_positive("epsilon", epsilon))
-        probe = cls(epsilon=eps, mu=_finite_positive("mu", mu), **settings)
-        xs, wx = probe._start_channel("x_poles", x_poles, probe.x_form, 4, mu)
-        zs, wz = probe._start_channel("z_poles", z_poles, probe.z_form, 2, mu)
+        probe = cls(params, _finite_positive("mu", mu), Q_x=Q_x, Q_z=Q_z)
+        xs, wx = probe._start_channel("x_poles", params.x_poles, probe.x_form, 4, mu)
+        zs, wz = probe._start_channel("z_poles", params.z_poles, probe.z_form, 2, mu)
         pm = dataclasses.replace(probe, x_scale=xs, z_scale=zs)
         theta = list(wx) + list(wz)
+        eps = pm.epsilon
         e_x, e_z = eps if isinstance(eps, tuple) else (eps, eps)
         if pm.tune_epsilon:
             if pm.per_channel_epsilon:
                 theta += [math.log(e_x), math.log(e_z)]
             else:
                 if e_x != e_z:
-                    raise SpecError(f"epsilon = {epsilon!r} differs per channel: tune eps per "
+                    raise SpecError(f"epsilon = {eps!r} differs per channel: tune eps per "
                                     "channel (per_channel_epsilon) or start from one value")
                 theta.append(math.log(e_x))
         if pm.tune_mu:
@@ -272,6 +295,24 @@ class PoleMap:
             for Q, n in ((pm.Q_x, 4), (pm.Q_z, 2)):
                 theta += cholesky_parameters(np.eye(n) if Q is None else Q)
         return pm, np.asarray(theta, dtype=np.float64)
+
+    @classmethod
+    def from_start(cls, x_poles: Sequence[Any], z_poles: Sequence[Any], epsilon: Any,
+                   mu: float, **settings: Any) -> tuple[PoleMap, np.ndarray]:
+        """:meth:`from_params` of the start ``x_poles``, ``z_poles``, ``epsilon`` (one value
+        or the pair (eps_x, eps_z)) and ``mu``; ``settings`` are the other fields of
+        :class:`tuning.spec.Params` (their defaults where not given) and ``Q_x``, ``Q_z``.
+        """
+        weights = {name: settings.pop(name) for name in ("Q_x", "Q_z") if name in settings}
+        if isinstance(epsilon, tuple | list) and len(epsilon) == 2:
+            e_x, e_z = (_finite_positive(f"epsilon_{c}", e)
+                        for c, e in zip("xz", epsilon, strict=True))
+            eps = {"epsilon": e_x, "epsilon_x": e_x, "epsilon_z": e_z}
+        else:
+            eps = {"epsilon": _finite_positive("epsilon", epsilon)}
+        params = Params(x_poles=_as_tuple([complex(v) for v in x_poles]),
+                        z_poles=_as_tuple([complex(v) for v in z_poles]), **eps, **settings)
+        return cls.from_params(params, mu, **weights)
 
     def _start_channel(self, name: str, poles: Sequence[Any], form: str, n: int,
                        mu: float) -> tuple[tuple[float, ...], list[float]]:

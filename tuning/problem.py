@@ -58,21 +58,13 @@ def base_config(spec: Spec) -> fj.Config:
 
 
 def start_epsilon(spec: Spec) -> Any:
-    """The starting eps: one value, or the pair (eps_x, eps_z) where either is given."""
-    p = spec.params
-    ex = p.epsilon if p.epsilon_x is None else p.epsilon_x
-    ez = p.epsilon if p.epsilon_z is None else p.epsilon_z
-    return ex if ex == ez else (ex, ez)
+    """The starting eps: one value, or the pair (eps_x, eps_z) where they differ."""
+    return spec.params.start_epsilon
 
 
 def pole_map(spec: Spec) -> tuple[PoleMap, np.ndarray]:
     """The parametrisation of the spec and the starting theta (validated)."""
-    p = spec.params
-    return PoleMap.from_start(
-        p.x_poles, p.z_poles, start_epsilon(spec), spec.design.mu, x_form=p.x_form,
-        z_form=p.z_form, gap_map=p.gap_map, margin=p.margin, min_gap=p.min_gap,
-        tune_epsilon=p.tune_epsilon, tune_mu=p.tune_mu,
-        per_channel_epsilon=p.per_channel_epsilon, tune_Q=p.tune_Q)
+    return PoleMap.from_params(spec.params, spec.design.mu)
 
 
 def sample_batch(spec: Spec, seed: int, n: int) -> tuple[np.ndarray, Any, Any]:

@@ -31,9 +31,24 @@ class Design:
 
 @dataclasses.dataclass(frozen=True)
 class Params:
-    """The starting point and the parametrisation (see :class:`tuning.params.PoleMap`):
-    eigenvalues (1/s), eps (one, or ``epsilon_x``/``epsilon_z`` per channel), which parts of
-    the design are tuned, the gap function and the margins (1/s)."""
+    """The starting point and the parametrisation: the one definition of the settings that
+    :class:`tuning.params.PoleMap` reads (it holds this object).
+
+    Attributes:
+        x_poles, z_poles: the starting F eigenvalues (1/s) of the x (4) and z (2) subsystems.
+        epsilon: the starting (or, when not tuned, fixed) eps of both channels, in the units
+            of V (Theorem 1); ``epsilon_x``, ``epsilon_z`` (None: ``epsilon``) per channel.
+        x_form, z_form: "real" (x: 4 real eigenvalues, z: 2) or "complex" (x: two conjugate
+            pairs, z: one pair).
+        gap_map: "abs", "softplus" or "log" (the gap function g).
+        margin: 1/s kept between the rightmost real part and Condition 1's line -mu/2.
+        min_gap: 1/s, the least separation of the real parts (and 2 x the least |Im|).
+        tune_epsilon: eps is a parameter (else fixed at its starting value).
+        per_channel_epsilon: eps_x and eps_z are two parameters (else one eps for both).
+        tune_mu: mu is a parameter (else fixed at its starting value).
+        tune_Q: the Lyapunov weights Q_x and Q_z are parameters (Cholesky factors, Q_00 = 1;
+            else fixed).
+    """
 
     x_poles: tuple = PRINTED_X_POLES
     z_poles: tuple = PRINTED_Z_POLES
@@ -49,6 +64,13 @@ class Params:
     per_channel_epsilon: bool = True
     tune_mu: bool = True
     tune_Q: bool = True
+
+    @property
+    def start_epsilon(self) -> Any:
+        """The starting eps: one value, or the pair (eps_x, eps_z) where they differ."""
+        ex = self.epsilon if self.epsilon_x is None else self.epsilon_x
+        ez = self.epsilon if self.epsilon_z is None else self.epsilon_z
+        return ex if ex == ez else (ex, ez)
 
 
 @dataclasses.dataclass(frozen=True)
