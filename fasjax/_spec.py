@@ -266,9 +266,36 @@ def canonical_json(data: Any) -> str:
     return json.dumps(data, sort_keys=True, separators=(",", ":"), allow_nan=False)
 
 
+def _hashable(obj: Any) -> Any:
+    """``obj`` as plain JSON values: mappings and sequences (lists, tuples) element by
+    element, numpy scalars as Python numbers, and an array (anything with ``__array__``:
+    numpy, JAX) as its dtype, shape and the SHA-256 of its C-ordered bytes, so that its
+    values count exactly (non-finite ones included) whatever its size."""
+    if isinstance(obj, Mapping):
+        return {k: _hashable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_hashable(v) for v in obj]
+    if obj is None or isinstance(obj, (str, int, float)):
+        return obj
+    import numpy as np
+
+    if isinstance(obj, np.generic):
+        return _hashable(obj.item())
+    if hasattr(obj, "__array__"):
+        arr = np.ascontiguousarray(np.asarray(obj))
+        if arr.dtype.hasobject:
+            raise TypeError(f"cannot hash an array of Python objects ({arr.dtype})")
+        return {"array": {"dtype": arr.dtype.str, "shape": list(arr.shape),
+                          "sha256": hashlib.sha256(arr.tobytes()).hexdigest()}}
+    raise TypeError(f"cannot hash a value of type {type(obj).__name__} as settings")
+
+
 def settings_hash(data: Any) -> str:
-    """SHA-256 (hex) of the canonical JSON of normalised settings: what identifies a run."""
-    return hashlib.sha256(canonical_json(data).encode("utf-8")).hexdigest()
+    """SHA-256 (hex) of the canonical JSON of normalised settings: what identifies a run.
+
+    Besides JSON values, ``data`` may hold tuples, numpy scalars and arrays (numpy, JAX);
+    see :func:`_hashable`. Plain JSON values hash as their canonical JSON text alone."""
+    return hashlib.sha256(canonical_json(_hashable(data)).encode("utf-8")).hexdigest()
 
 
 def _flat(obj: Any, prefix: str = "") -> dict[str, Any]:

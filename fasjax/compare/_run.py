@@ -3,8 +3,6 @@ each finished (scenario, controller) result kept as a checksummed part, then the
 
 from __future__ import annotations
 
-import hashlib
-import json
 import math
 import os
 import pathlib
@@ -23,7 +21,7 @@ from .._io import atomic_write_json, atomic_write_text
 from .._progress import STEP_UNIT, Progress
 from .._schemas import COMPARE_FORMAT
 from .._simulate import simulate, simulate_batch, steps_for
-from .._spec import check_precision_enabled
+from .._spec import check_precision_enabled, settings_hash
 from ..controllers import describe_controllers, entry_config, entry_controller
 from ._report import batch_statistics, markdown_report, plot_batch, plot_paper, scalar_metrics
 
@@ -43,12 +41,11 @@ def fingerprint(spec: Mapping[str, Any], part: str, controller: Any) -> str:
     finished part is reused only under the same fingerprint (after editing a controller's
     code, pass ``fresh``)."""
     leaves, treedef = jax.tree_util.tree_flatten(controller)
-    h = hashlib.sha256(str(treedef).encode())
-    for leaf in leaves:
-        h.update(np.ascontiguousarray(np.asarray(leaf, dtype=float)).tobytes())
     keep = {k: v for k, v in spec.items() if k != "controllers"}
-    text = json.dumps({"part": part, "controller": h.hexdigest(), **keep}, sort_keys=True)
-    return hashlib.sha256(text.encode()).hexdigest()[:16]
+    return settings_hash({**keep, "part": part,
+                          "controller": {"structure": str(treedef),
+                                         "leaves": [np.asarray(leaf, dtype=float)
+                                                    for leaf in leaves]}})
 
 
 def batch_scenarios(cfg: Config, spec: Mapping[str, Any]) -> tuple[np.ndarray, Any, Any]:

@@ -13,7 +13,6 @@ damaged file is set aside as ``sensitivity.bad`` and its runs computed again).
 
 from __future__ import annotations
 
-import hashlib
 import json
 import math
 import pathlib
@@ -26,6 +25,7 @@ import numpy as np
 from .._config import P_METHODS, Config
 from .._folder import read_json_cache, write_json_cache
 from .._simulate import simulate_batch
+from .._spec import settings_hash
 from ..families import perturb_states
 from ._cases import reduction_percent
 from ._settings import (
@@ -81,7 +81,7 @@ def _fingerprint(settings: ReproduceSettings) -> str:
                 lyapunov_q=settings.lyapunov_q, saturate=settings.saturate,
                 gains_file=None if settings.gains_file is None
                 else pathlib.Path(settings.gains_file).read_text())
-    return hashlib.sha256(json.dumps(keys, sort_keys=True).encode()).hexdigest()[:16]
+    return settings_hash(keys)
 
 
 def _plan(settings: ReproduceSettings) -> list[dict[str, Any]]:
