@@ -28,7 +28,8 @@ import json
 import math
 import os
 import pathlib
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Iterator, Mapping
+from contextlib import contextmanager
 from typing import Any
 
 from .errors import InputFileError, SpecError, SpecTypeError
@@ -76,6 +77,22 @@ def parse_toml(text: str, source: str = "spec") -> dict[str, Any]:
         raise SpecError(f"{source} is nested too deeply to be a spec") from None
 
 
+@contextmanager
+def in_file(source: str | os.PathLike | None) -> Iterator[None]:
+    """Put the spec file ``source`` at the head of a :class:`SpecError` raised while its
+    settings are read (``spec.toml: [train]: unknown key 'bach'; ...``), keeping the error's
+    type; an error that names a command-line option (``--dt must be ...``) keeps its own
+    head, and None (settings not from a file) changes nothing."""
+    try:
+        yield
+    except SpecError as exc:
+        message = str(exc)
+        head = f"{os.fspath(source)}: " if source is not None else ""
+        if not head or message.startswith((head, "--")):
+            raise
+        raise type(exc)(head + message) from None
+
+
 def read_toml(path: str | os.PathLike, what: str = "spec file") -> tuple[dict[str, Any], str]:
     """``(data, text)`` of a TOML spec file, every failure one :class:`SpecError` line."""
     text = read_text(path, what)
@@ -93,12 +110,11 @@ def nearest(name: str, known: Iterable[str]) -> str | None:
 
 
 def unknown(noun: str, name: str, known: Iterable[str], *, where: str = "",
-            inside: bool = False, shown: str | None = None) -> SpecError:
+            shown: str | None = None) -> SpecError:
     """The error for an unknown name, with the nearest valid one and the valid set.
 
-    ``where`` is the table the name was found in: written before the message
-    (``families.sinusoid: unknown key 'amplitud'; did you mean 'amplitude'? (valid: ...)``), or
-    after the name when ``inside`` (``unknown setting 'learnig_rate' in [optimizer]; ...``).
+    ``where`` is the table the name was found in, written before the message
+    (``families.sinusoid: unknown key 'amplitud'; did you mean 'amplitude'? (valid: ...)``).
     ``shown`` replaces the quoted name (``[optimiser]`` for a section).
     """
     known = [str(k) for k in known]
@@ -106,19 +122,17 @@ def unknown(noun: str, name: str, known: Iterable[str], *, where: str = "",
     hint = f"; did you mean {near!r}?" if near is not None else ""
     what = repr(name) if shown is None else shown
     valid = f" (valid: {', '.join(known)})" if known else ""
-    if where and inside:
-        return SpecError(f"unknown {noun} {what} in {where}{hint}{valid}")
     prefix = f"{where}: " if where else ""
     return SpecError(f"{prefix}unknown {noun} {what}{hint}{valid}")
 
 
 def check_keys(where: str, table: Mapping[str, Any], allowed: Iterable[str], *,
-               noun: str = "key", inside: bool = False) -> None:
+               noun: str = "key") -> None:
     """Raise :func:`unknown` for the first key of ``table`` not in ``allowed``."""
     allowed = list(allowed)
     for key in table:
         if key not in allowed:
-            raise unknown(noun, key, allowed, where=where, inside=inside)
+            raise unknown(noun, key, allowed, where=where)
 
 
 def table(where: str, value: Any) -> dict[str, Any]:

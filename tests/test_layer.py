@@ -6,6 +6,7 @@ import ast
 import json
 import pathlib
 
+import jax
 import pytest
 
 from fasjax import cli
@@ -78,10 +79,13 @@ def test_the_same_mistake_gets_the_same_one_line_shape_from_every_command(
     rc, err = _run([command, str(spec), "--out", str(out), "--quiet"], capsys)
     assert rc == 2, err
     assert len(err.splitlines()) == 1 and err.startswith(f"fasjax {command}: error: ")
+    # every command names the spec file first, then what is wrong in it
+    assert err.startswith(f"fasjax {command}: error: {spec}: "), err
     assert key in err and "Traceback" not in err
     if kind == "unknown key":
-        assert f"unknown key {key!r}" in err or f"unknown setting {key!r}" in err
-        assert "did you mean" in err
+        assert f": unknown key {key!r}; did you mean " in err
+    elif kind == "negative count":
+        assert f"{key} must be an integer " in err and "got -2" in err
     else:
         assert "must be" in err
     assert not out.exists()  # refused before anything was written
@@ -92,6 +96,54 @@ def test_a_spec_path_that_is_a_folder_is_one_line(command, tmp_path, capsys):
     rc, err = _run([command, str(tmp_path), "--out", str(tmp_path / "out")], capsys)
     assert rc == 2 and len(err.splitlines()) == 1
     assert "is a folder, not a file" in err and str(tmp_path) in err
+
+
+#: per command: a library call the command makes once its precision is in force (sweep's
+#: launch turns x64 on before it counts the workers), and how it holds the precision
+RUNS = {
+    "reproduce": ("fasjax.reproduce._pipeline.reproduce", lambda a: a[0].precision),
+    "sweep": ("fasjax.sweep.launch.worker_count", lambda a: a[1].precision),
+    "tune": ("tuning.tune", lambda a: a[0].simulation.precision),
+    "compare": ("fasjax.compare.run_compare", lambda a: a[0]["precision"]),
+    "falsify": ("fasjax.falsify.falsify", lambda a: a[0]["precision"]),
+}
+
+
+class _Reached(Exception):
+    """Raised by the stand-in of the library call: the command got that far."""
+
+
+@pytest.mark.parametrize("command", COMMANDS)
+def test_precision_is_the_spec_s_unless_the_flag_says_otherwise_and_the_command_turns_x64_on(
+        command, tmp_path, monkeypatch):
+    """JAX starts with 32-bit floats, as outside the tests; every command reads ``precision``
+    from its spec (``[simulation] precision`` for tune), ``--precision`` overrides it, and a
+    float64 run finds x64 on without any other switch (reproduce scopes x64 to its own
+    computations with ``jax.enable_x64``, so only its precision is seen here)."""
+    target, read = RUNS[command]
+    seen = []
+
+    def reached(*args, **kwargs):
+        seen.append((read(args), bool(jax.config.read("jax_enable_x64"))))
+        raise _Reached
+
+    monkeypatch.setattr(target, reached)
+    line = "[simulation]\nprecision = '{}'\n" if command == "tune" else "precision = '{}'\n"
+    for in_spec, flag, expected in (("float64", None, "float64"), ("float32", None, "float32"),
+                                    ("float64", "float32", "float32"),
+                                    ("float32", "float64", "float64")):
+        path = _spec_file(tmp_path, command, line.format(in_spec))
+        jax.config.update("jax_enable_x64", False)
+        try:
+            with pytest.raises(_Reached):
+                cli.main([command, str(path), "--out", str(tmp_path / "out"), "--quiet",
+                          *(("--precision", flag) if flag else ())])
+        finally:
+            jax.config.update("jax_enable_x64", True)
+        precision, x64 = seen[-1]
+        assert precision == expected, (in_spec, flag)
+        if command != "reproduce":
+            assert x64 == (expected == "float64"), (in_spec, flag)
 
 
 @pytest.mark.parametrize("command", COMMANDS)
@@ -208,3 +260,31 @@ def test_command_modules_only_parse_arguments_and_call_the_library():
             for n in names:
                 assert not n.startswith(("jax", "numpy", "matplotlib")), (path.name, n)
         assert len(path.read_text().splitlines()) < 260, path.name
+
+
+def test_one_settings_hash_for_plain_values_tuples_and_arrays():
+    """The hash of plain settings is the SHA-256 of their canonical JSON (computed here
+    independently); tuples hash as lists; an array counts by every value, dtype and shape."""
+    import hashlib
+
+    import numpy as np
+
+    from fasjax._spec import settings_hash
+
+    plain = {"b": [1, 2.5, None], "a": {"z": "x", "y": True}}
+    text = json.dumps(plain, sort_keys=True, separators=(",", ":"))
+    assert settings_hash(plain) == hashlib.sha256(text.encode()).hexdigest()
+    assert settings_hash({"b": (1, 2.5, None), "a": {"y": True, "z": "x"}}) == \
+        settings_hash(plain)
+    assert settings_hash({"k": np.float64(0.5)}) == settings_hash({"k": 0.5})
+    a = np.linspace(0.0, 1.0, 7)
+    b = a.copy()
+    b[3] = np.nextafter(b[3], 2.0)  # one ulp
+    assert settings_hash({"k": a}) == settings_hash({"k": a.copy()})
+    assert len({settings_hash({"k": v}) for v in (a, b, a.astype(np.float32),
+                                                  a.reshape(7, 1))}) == 4
+    c = a.copy()
+    c[0] = np.nan
+    assert settings_hash({"k": c}) == settings_hash({"k": c.copy()}) != settings_hash({"k": a})
+    with pytest.raises(TypeError):
+        settings_hash({"k": object()})

@@ -39,7 +39,7 @@ def test_example_spec_lists_exactly_the_defaults():
     ({"optimiser": {}}, ValueError, r"unknown spec section \[optimiser\]; did you mean "
                                     r"'optimizer'\?"),
     ({"optimizer": {"learnig_rate": 0.1}}, ValueError,
-     r"unknown setting 'learnig_rate' in \[optimizer\]; did you mean 'learning_rate'\?"),
+     r"\[optimizer\]: unknown key 'learnig_rate'; did you mean 'learning_rate'\?"),
     ({"gradient": {"mode": "backward"}}, ValueError, r"\[gradient\] mode must be one of"),
     ({"test": {"seed": 0}}, ValueError, "must differ from"),
     ({"train": {"batch": 2.5}}, TypeError, r"\[train\] batch must be an integer"),

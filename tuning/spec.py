@@ -328,7 +328,7 @@ def spec_from_dict(doc: Mapping[str, Any]) -> Spec:
     """Build and validate a :class:`Spec` from nested dictionaries (a parsed TOML file)."""
     sections = {f.name: f for f in dataclasses.fields(Spec)}
     built: dict[str, Any] = {}
-    doc = _spec.table("tune spec", doc)
+    doc = _spec.table("spec", doc)
     for sec, values in doc.items():
         if sec not in sections:
             raise _spec.unknown("spec section", sec, sections, shown=f"[{sec}]")
@@ -337,7 +337,7 @@ def spec_from_dict(doc: Mapping[str, Any]) -> Spec:
         defaults: Any = sections[sec].default
         cls = type(defaults)
         fields = sorted(f.name for f in dataclasses.fields(cls))
-        _spec.check_keys(f"[{sec}]", values, fields, noun="setting", inside=True)
+        _spec.check_keys(f"[{sec}]", values, fields)
         kwargs = {key: _coerce(sec, key, getattr(defaults, key), value)
                   for key, value in values.items()}
         built[sec] = dataclasses.replace(defaults, **kwargs)
@@ -355,7 +355,8 @@ def load_spec(path: str | pathlib.Path | None, *,
         if value is not None:
             sec, _, name = key.partition(".")
             doc[sec] = {**_spec.table(f"[{sec}]", doc.get(sec, {})), name: value}
-    return spec_from_dict(doc)
+    with _spec.in_file(path):
+        return spec_from_dict(doc)
 
 
 def _check(ok: bool, message: str) -> None:
@@ -373,13 +374,13 @@ def validate(spec: Spec) -> None:
     o = spec.optimizer
     _check(_finite_pos(o.learning_rate),
            f"[optimizer] learning_rate must be finite and > 0, got {o.learning_rate!r}")
-    _check(o.iterations >= 1, f"[optimizer] iterations must be >= 1, got {o.iterations}")
+    _check(o.iterations >= 1, f"[optimizer] iterations must be an integer >= 1, got {o.iterations}")
     _check(_finite_pos(o.clip_norm),
            f"[optimizer] clip_norm must be finite and > 0, got {o.clip_norm!r}")
     _check(o.patience >= 0, f"[optimizer] patience must be >= 0, got {o.patience}")
     _check(o.rel_tol >= 0, f"[optimizer] rel_tol must be >= 0, got {o.rel_tol}")
     _check(o.max_rejections >= 1,
-           f"[optimizer] max_rejections must be >= 1, got {o.max_rejections}")
+           f"[optimizer] max_rejections must be an integer >= 1, got {o.max_rejections}")
     p = spec.params
     _check(math.isfinite(p.epsilon) and p.epsilon > 0,
            f"[params] epsilon must be finite and > 0 (the compensator's eps), got {p.epsilon!r}")
@@ -403,16 +404,16 @@ def validate(spec: Spec) -> None:
         isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v) and v >= 0
         for v in spec.design.rho),
         f"[design] rho must be two finite bounds >= 0 (rho1, rho2), got {spec.design.rho!r}")
-    _check(s.block >= 1, f"[simulation] block must be >= 1, got {s.block}")
+    _check(s.block >= 1, f"[simulation] block must be an integer >= 1, got {s.block}")
     for sec in ("train", "test"):
         b = getattr(spec, sec)
-        _check(b.batch >= 1, f"[{sec}] batch must be >= 1, got {b.batch}")
+        _check(b.batch >= 1, f"[{sec}] batch must be an integer >= 1, got {b.batch}")
         _check(b.seed >= 0, f"[{sec}] seed must be >= 0, got {b.seed}")
     _check(spec.test.seed != spec.train.seed,
            f"[test] seed must differ from [train] seed ({spec.train.seed}): the test batch is "
            "held out")
     _check(spec.checkpoint.every >= 1,
-           f"[checkpoint] every must be >= 1, got {spec.checkpoint.every}")
+           f"[checkpoint] every must be an integer >= 1, got {spec.checkpoint.every}")
     b = spec.baseline
     for m in b.methods:
         if m not in ("random_search", "cma"):
@@ -420,7 +421,7 @@ def validate(spec: Spec) -> None:
     _check(_finite_pos(b.budget_factor), f"[baseline] budget_factor must be > 0, got "
                                          f"{b.budget_factor!r}")
     _check(_finite_pos(b.sigma), f"[baseline] sigma must be > 0, got {b.sigma!r}")
-    _check(b.seeds >= 1, f"[baseline] seeds must be >= 1, got {b.seeds}")
+    _check(b.seeds >= 1, f"[baseline] seeds must be an integer >= 1, got {b.seeds}")
     _check(b.popsize >= 0, f"[baseline] popsize must be >= 0 (0: CMA-ES's default), got "
                            f"{b.popsize}")
     for name in ("epsilon_x", "epsilon_z"):
@@ -440,14 +441,15 @@ def validate(spec: Spec) -> None:
     c = spec.constraint
     _spec.choice("[constraint] input_bound", c.input_bound, CONSTRAINTS)
     _check(_finite_pos(c.rho), f"[constraint] rho must be finite and > 0, got {c.rho!r}")
-    _check(c.update_every >= 1, f"[constraint] update_every must be >= 1, got "
+    _check(c.update_every >= 1, f"[constraint] update_every must be an integer >= 1, got "
                                 f"{c.update_every}")
     _check(1 <= c.smooth_p <= 1000, f"[constraint] smooth_p must lie in [1, 1000], got "
                                     f"{c.smooth_p!r}")
     _check(o.restarts >= 0, f"[optimizer] restarts must be >= 0, got {o.restarts}")
     r = spec.robust
     for name in ("rounds", "steps", "starts", "search_steps", "keep", "frequencies"):
-        _check(getattr(r, name) >= 1, f"[robust] {name} must be >= 1, got {getattr(r, name)}")
+        _check(getattr(r, name) >= 1,
+               f"[robust] {name} must be an integer >= 1, got {getattr(r, name)}")
     for name in ("weight", "omega_min", "omega_max", "learning_rate", "gain_learning_rate"):
         _check(_finite_pos(getattr(r, name)),
                f"[robust] {name} must be finite and > 0, got {getattr(r, name)!r}")

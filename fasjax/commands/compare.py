@@ -54,11 +54,12 @@ def run(args: argparse.Namespace) -> int:
 
     overrides, names = {}, {}
     for dest, (key, flag) in _OPTIONS.items():
-        names[key] = flag
         value = getattr(args, dest)
-        if dest == "controllers" and value is not None:
+        if value is None:  # not given: the spec's value, named as the spec names it
+            continue
+        if dest == "controllers":
             value = [c.strip() for c in value.split(",") if c.strip()]
-        overrides[key] = value
+        overrides[key], names[key] = value, flag
     spec = load_spec(args.spec, overrides=overrides, names=names)
     if announce(args, estimate(spec)):
         return 0

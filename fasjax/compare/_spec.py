@@ -52,7 +52,7 @@ def spec_from_dict(doc: Mapping[str, Any], base_dir: str | os.PathLike = ".", *,
 
     doc = _spec.table("compare spec", doc)
     doc.pop("format", None)
-    _spec.check_keys("compare spec", doc, TOP_KEYS)
+    _spec.check_keys("spec", doc, TOP_KEYS)
     batch = _spec.table("batch", doc.get("batch", {}))
     _spec.check_keys("batch", batch, BATCH_KEYS)
     gains = _spec.choice(at("gains"), doc.get("gains", "printed"), ("printed", "stated"))
@@ -137,4 +137,5 @@ def load_spec(path: str | os.PathLike | None = None, *,
             doc[head] = {**_spec.table(head, doc.get(head, {})), tail: value}
         else:
             doc[key] = value
-    return spec_from_dict(doc, base, names=names)
+    with _spec.in_file(path):
+        return spec_from_dict(doc, base, names=names)

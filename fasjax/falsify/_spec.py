@@ -258,10 +258,8 @@ def parse_spec(text: str, base_dir: str | os.PathLike = ".", source: str = "spec
     keys (None values are ignored)."""
     raw = _spec.parse_toml(text, source)
     raw.update({k: v for k, v in (overrides or {}).items() if v is not None})
-    try:
+    with _spec.in_file(source):
         return spec_from_dict(raw, base_dir)
-    except SpecError as exc:
-        raise SpecError(f"{source}: {exc}") from None
 
 
 def load_spec(path: str | os.PathLike, *,

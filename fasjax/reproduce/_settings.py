@@ -23,7 +23,7 @@ from .._io import load_gains
 from .._reference import state_on_reference
 from .._simulate import steps_for
 from .._spec import PRECISIONS
-from ..errors import InputFileError, SpecError
+from ..errors import SpecError
 
 #: the paper's reported reductions of max|e_x| and max|e_z| (Section 5), in percent
 PAPER_REDUCTIONS: dict[str, float] = {"max_abs_ex": 40.9, "max_abs_ez": 53.0}
@@ -144,8 +144,8 @@ class ReproduceSettings:
             raise SpecError(f"gains must be one of {tuple(GAIN_PRESETS)}, got {self.gains!r}")
         if self.precision not in PRECISIONS:
             raise SpecError(f"precision must be one of {PRECISIONS}, got {self.precision!r}")
-        if self.gains_file is not None and not pathlib.Path(self.gains_file).is_file():
-            raise InputFileError(f"gains file {self.gains_file!r} does not exist")
+        if self.gains_file is not None:
+            load_gains(self.gains_file)  # missing, a folder, not JSON, bad gains: one line
         n = steps_for(self.t_final, self.dt)
         if n % self.save_every:
             raise SpecError(f"save_every = {self.save_every} must divide the number of steps "
@@ -205,7 +205,7 @@ _BOOLS = ("saturate", "compare", "sensitivity", "full")
 
 
 def settings_from_dict(doc: Mapping[str, Any], base_dir: str | os.PathLike = ".",
-                       where: str = "reproduce spec") -> ReproduceSettings:
+                       where: str = "spec") -> ReproduceSettings:
     """Validated settings from a mapping (a parsed TOML spec, command-line overrides):
     unknown names refused with the nearest valid one, every value typed strictly; a relative
     ``gains_file`` is found from ``base_dir``."""
@@ -242,7 +242,8 @@ def load_settings(path: str | os.PathLike | None = None,
         doc, _ = _spec.read_toml(path, "reproduce spec")
         base = pathlib.Path(path).parent
     doc.update({k: v for k, v in (overrides or {}).items() if v is not None})
-    return settings_from_dict(doc, base)
+    with _spec.in_file(path):
+        return settings_from_dict(doc, base)
 
 
 def base_config(settings: ReproduceSettings, gains: str | None = None) -> Config:

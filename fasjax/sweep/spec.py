@@ -16,7 +16,7 @@ from typing import Any
 from .._config import Config
 from .._setup import config_from_setup
 from .._simulate import steps_for
-from .._spec import parse_toml, read_text, settings_hash
+from .._spec import in_file, parse_toml, read_text, settings_hash
 from .schema import (  # noqa: F401  (re-exported)
     DISTURBANCE_FAMILIES,
     FAMILIES,
@@ -34,10 +34,8 @@ def parse_spec(text: str, base_dir: str | pathlib.Path = ".", source: str = "spe
     line; None values are ignored)."""
     raw = parse_toml(text, source)
     raw.update({k: v for k, v in (overrides or {}).items() if v is not None})
-    try:
+    with in_file(source):
         return SweepSpec(normalise(raw, base_dir), text=text)
-    except SpecError as exc:
-        raise SpecError(f"{source}: {exc}") from None
 
 
 def load_spec(path: str | pathlib.Path, *,
