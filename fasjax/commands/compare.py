@@ -14,7 +14,8 @@ import sys
 from ..cli import add_common_options
 
 #: option destination -> (spec key, the option's name in messages)
-_OPTIONS = {"controllers": ("controllers", "--controllers"), "gains": ("gains", "--gains"),
+_OPTIONS = {"controllers": ("controllers", "--controllers"),
+            "paper_gains": ("gains", "--paper-gains"),
             "t_final": ("t_final", "--t-final"), "dt": ("dt", "--dt"),
             "precision": ("precision", "--precision"), "batch": ("batch.n", "--batch"),
             "batch_t_final": ("batch.t_final", "--batch-t-final"),
@@ -33,7 +34,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--controllers", metavar="A,B,...",
                         help="comma-separated registered controller names (default: "
                              f"{','.join(DEFAULT_CONTROLLERS)})")
-    parser.add_argument("--gains", choices=("printed", "stated"),
+    parser.add_argument("--paper-gains", choices=("printed", "stated"),
                         help="the paper's gain set the FAS design (and the matched "
                              "baselines) use (default: printed)")
     parser.add_argument("--t-final", type=float, metavar="S",
