@@ -150,7 +150,6 @@ def _poles_from_json(name: str, values: Any) -> tuple:
 #: the settings a gains document must carry (plus eps: ``epsilon`` or ``epsilon_x`` and
 #: ``epsilon_z``); ``Q_x``, ``Q_z`` may be absent (the identity)
 GAINS_KEYS: tuple[str, ...] = ("x_poles", "z_poles", "mu")
-GAINS_OPTIONAL: tuple[str, ...] = ("epsilon", "epsilon_x", "epsilon_z", "Q_x", "Q_z")
 
 
 def _at(where: str, key: str) -> str:

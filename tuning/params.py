@@ -242,11 +242,6 @@ class PoleMap:
             Q_z = None if self.Q_z is None else jnp.asarray(self.Q_z, theta.dtype)
         return Design(xp, zp, eps, mu, Q_x, Q_z)
 
-    def unpack(self, theta: Array) -> tuple[Array, Array, Array, Array]:
-        """``(x_poles (4,), z_poles (2,), eps, mu)``; poles are complex for a complex form."""
-        d = self.design(theta)
-        return d.x_poles, d.z_poles, d.epsilon, d.mu
-
     def values(self, theta: Any) -> dict[str, Any]:
         """Concrete ``x_poles``, ``z_poles`` (tuples), ``epsilon`` (a float, or a pair),
         ``mu`` (float), ``Q_x``, ``Q_z`` (nested tuples, or None) for
