@@ -15,8 +15,10 @@ Prints, in one run, and writes ``benchmarks/results/tuning.json`` (``--json``):
    at least as good; on the 7-parameter problem it is no slower in seconds;
 2. min-max robust tuning from the Adam result of seed 0: the worst loss of one trajectory a
    fresh search (new starts) finds against the paper's printed gains, the mean-loss-tuned
-   gains and the robust gains, and their held-out mean losses. Targets: the robust worst case
-   at least 30 % below the other two; its held-out loss at most 10 % above the mean-tuned;
+   gains and the robust gains, and their held-out mean losses and input peaks; beside them
+   the same rounds without the input bound, which shows how much of the worst case the bound
+   holds. Targets: the robust worst case at least 30 % below the paper's and the
+   mean-tuned; its held-out loss at most 10 % above the mean-tuned;
 3. the cost of one gradient relative to one forward rollout, for each gradient mode;
 4. the peak resident memory of a rollout and of each gradient (B = 256, 2*10^4 steps).
 The CPU backend gets one device per core (as ``fasjax`` does).
@@ -258,7 +260,10 @@ def race_report(label: str, result: dict, rows: list[dict]) -> None:
 
 def robust_report(result: dict, work: pathlib.Path, rows: list[dict]) -> None:
     """Min-max robust tuning from seed 0's Adam result; fresh worst-case searches against
-    the paper's printed gains, the mean-tuned gains and the robust gains."""
+    the paper's printed gains, the mean-tuned gains, the robust gains and the robust gains
+    tuned without the input bound."""
+    import dataclasses
+
     from tuning import compare, robust
 
     problem, theta = result["problem"], result["theta"]
@@ -266,9 +271,16 @@ def robust_report(result: dict, work: pathlib.Path, rows: list[dict]) -> None:
     t = time.perf_counter()
     theta_r, kept = robust.robust_tune(problem, theta, work / "robust", log=lambda s: None)
     seconds = time.perf_counter() - t
+    # the same rounds without the input bound: how much of the worst case the bound holds
+    # (a problem of its own: compiled losses belong to the problem that built them)
+    free = dataclasses.replace(problem, spec=dataclasses.replace(spec, constraint=(
+        dataclasses.replace(spec.constraint, input_bound="none"))), _value=None, _grad={})
+    theta_f, _ = robust.robust_tune(free, theta, work / "robust_free", log=lambda s: None)
     sets = {"paper printed": compare.paper_gain_sets(spec.design.mu)["paper printed"],
             "mean-tuned (adam)": problem.pmap.values(theta),
-            "robust (min-max)": problem.pmap.values(theta_r)}
+            "robust (min-max)": problem.pmap.values(theta_r),
+            "robust, no input bound": problem.pmap.values(theta_f)}
+    u_max = tuple(problem.cfg.u_max)
     print(f"\n[robust] min-max tuning from the Adam result (seed 0): {spec.robust.rounds} "
           f"rounds of {spec.robust.steps} steps, {sum(len(k) for k in kept)} worst cases kept, "
           f"{seconds:.0f} s; fresh searches ({spec.robust.starts} new starts x "
@@ -277,10 +289,11 @@ def robust_report(result: dict, work: pathlib.Path, rows: list[dict]) -> None:
     for i, (name, values) in enumerate(sets.items()):
         worst[name], _ = robust.worst_case(problem, values, spec.baseline.seed + 7 + i,
                                            work / "robust" / f"fresh_{i}.npz")
-        mean[name] = compare.evaluate_test(problem, values, spec.test.seed,
-                                           spec.test.batch)["loss"]
-        print(f"   {name:20s} worst case {worst[name]:10.5g}   held-out mean loss "
-              f"{mean[name]:.5g}")
+        test = compare.evaluate_test(problem, values, spec.test.seed, spec.test.batch)
+        mean[name] = test["loss"]
+        print(f"   {name:22s} worst case {worst[name]:10.5g}   held-out mean loss "
+              f"{mean[name]:.5g}   held-out input peaks {test['peak_u1'] / u_max[0]:.3g}, "
+              f"{test['peak_u2'] / u_max[1]:.3g} x the bound")
     w_r = worst["robust (min-max)"]
     others = min(worst["paper printed"], worst["mean-tuned (adam)"])
     r_w = w_r / others
