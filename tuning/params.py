@@ -105,7 +105,7 @@ class PoleMap:
     Attributes:
         params: the parametrisation and its start (:class:`tuning.spec.Params`: the forms,
             the gap function, the margins, which parts of the design are tuned, the starting
-            eps); its settings are read through the properties of the same names.
+            eps), the one place these settings are defined.
         mu: 1/s, the fixed value (or, when tuned, ignored after :meth:`from_params`).
         Q_x, Q_z: the fixed weights when not tuned (None: identity).
         x_scale, z_scale: the starting gaps s_k (set by :meth:`from_params`).
@@ -125,53 +125,19 @@ class PoleMap:
                 object.__setattr__(self, name, tuple(tuple(float(a) for a in row)
                                                      for row in np.asarray(v, float)))
         for name in ("x_form", "z_form"):
-            if getattr(self, name) not in FORMS:
-                raise SpecError(f"{name} must be one of {FORMS}, got {getattr(self, name)!r}")
-        if self.gap_map not in GAP_MAPS:
-            raise SpecError(f"gap_map must be one of {GAP_MAPS}, got {self.gap_map!r}")
+            if getattr(self.params, name) not in FORMS:
+                raise SpecError(f"{name} must be one of {FORMS}, got "
+                                f"{getattr(self.params, name)!r}")
+        if self.params.gap_map not in GAP_MAPS:
+            raise SpecError(f"gap_map must be one of {GAP_MAPS}, got {self.params.gap_map!r}")
         eps = self.epsilon if isinstance(self.epsilon, tuple) else (self.epsilon,)
-        for name, v in [("margin", self.margin), ("min_gap", self.min_gap), ("mu", self.mu)] + \
+        p = self.params
+        for name, v in [("margin", p.margin), ("min_gap", p.min_gap), ("mu", self.mu)] + \
                 [("epsilon", e) for e in eps]:
             if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
                 raise SpecError(f"{name} must be a finite number > 0, got {v!r}")
 
-    # ---- the settings of :attr:`params` -------------------------------------------------
-    @property
-    def x_form(self) -> str:
-        return self.params.x_form
-
-    @property
-    def z_form(self) -> str:
-        return self.params.z_form
-
-    @property
-    def gap_map(self) -> str:
-        return self.params.gap_map
-
-    @property
-    def margin(self) -> float:
-        return self.params.margin
-
-    @property
-    def min_gap(self) -> float:
-        return self.params.min_gap
-
-    @property
-    def tune_epsilon(self) -> bool:
-        return self.params.tune_epsilon
-
-    @property
-    def per_channel_epsilon(self) -> bool:
-        return self.params.per_channel_epsilon
-
-    @property
-    def tune_mu(self) -> bool:
-        return self.params.tune_mu
-
-    @property
-    def tune_Q(self) -> bool:
-        return self.params.tune_Q
-
+    # ---- the start --------------------------------------------------------------------------
     @property
     def epsilon(self) -> Any:
         """The fixed eps (or, when tuned, the start): one value or the pair (eps_x, eps_z)."""
@@ -182,17 +148,17 @@ class PoleMap:
     def names(self) -> tuple[str, ...]:
         """One name per entry of theta."""
         out: list[str] = []
-        for ch, form, n in (("x", self.x_form, 4), ("z", self.z_form, 2)):
+        for ch, form, n in (("x", self.params.x_form, 4), ("z", self.params.z_form, 2)):
             if form == "real":
                 out += [f"{ch}.gap{k + 1}" for k in range(n)]
             else:
                 out += [f"{ch}.gap{k + 1}" for k in range(n // 2)]
                 out += [f"{ch}.imag{k + 1}" for k in range(n // 2)]
-        if self.tune_epsilon:
-            out += ["log_eps_x", "log_eps_z"] if self.per_channel_epsilon else ["log_eps"]
-        if self.tune_mu:
+        if self.params.tune_epsilon:
+            out += ["log_eps_x", "log_eps_z"] if self.params.per_channel_epsilon else ["log_eps"]
+        if self.params.tune_mu:
             out.append("log_mu")
-        if self.tune_Q:
+        if self.params.tune_Q:
             for ch, n in (("x", 4), ("z", 2)):
                 out += [f"Q_{ch}.L{i}{j}" if i != j else f"Q_{ch}.log_L{i}{i}"
                         for i, j in _tril(n)]
@@ -210,12 +176,12 @@ class PoleMap:
     def _channel(self, w: Array, form: str, scale: tuple[float, ...], mu: Array) -> Array:
         s = jnp.asarray(scale, w.dtype)
         n_real = w.shape[0] if form == "real" else w.shape[0] // 2
-        gaps = s[:n_real] * _gap(w[:n_real], self.gap_map)
-        steps = gaps + jnp.asarray([0.0] + [self.min_gap] * (n_real - 1), w.dtype)
-        re = -0.5 * mu - self.margin - jnp.cumsum(steps)
+        gaps = s[:n_real] * _gap(w[:n_real], self.params.gap_map)
+        steps = gaps + jnp.asarray([0.0] + [self.params.min_gap] * (n_real - 1), w.dtype)
+        re = -0.5 * mu - self.params.margin - jnp.cumsum(steps)
         if form == "real":
             return re
-        im = 0.5 * self.min_gap + s[n_real:] * _gap(w[n_real:], self.gap_map)
+        im = 0.5 * self.params.min_gap + s[n_real:] * _gap(w[n_real:], self.params.gap_map)
         upper = jax.lax.complex(re, im)
         return jnp.stack([upper, jnp.conj(upper)], axis=1).reshape(-1)
 
@@ -223,19 +189,19 @@ class PoleMap:
         """The design at theta (traceable)."""
         theta = jnp.asarray(theta)
         j = 6
-        n_eps = (2 if self.per_channel_epsilon else 1) if self.tune_epsilon else 0
-        if self.tune_epsilon:
+        n_eps = (2 if self.params.per_channel_epsilon else 1) if self.params.tune_epsilon else 0
+        if self.params.tune_epsilon:
             eps = jnp.exp(theta[j:j + n_eps]) if n_eps == 2 else jnp.exp(theta[j])
         else:
             eps = jnp.asarray(self.epsilon, theta.dtype)
         j += n_eps
-        if self.tune_mu:
+        if self.params.tune_mu:
             mu, j = jnp.exp(theta[j]), j + 1
         else:
             mu = jnp.asarray(self.mu, theta.dtype)
-        xp = self._channel(theta[0:4], self.x_form, self.x_scale, mu)
-        zp = self._channel(theta[4:6], self.z_form, self.z_scale, mu)
-        if self.tune_Q:
+        xp = self._channel(theta[0:4], self.params.x_form, self.x_scale, mu)
+        zp = self._channel(theta[4:6], self.params.z_form, self.z_scale, mu)
+        if self.params.tune_Q:
             Q_x, Q_z = _weight(theta[j:j + 9], 4), _weight(theta[j + 9:j + 11], 2)
         else:
             Q_x = None if self.Q_x is None else jnp.asarray(self.Q_x, theta.dtype)
@@ -270,23 +236,23 @@ class PoleMap:
         mu > 0.
         """
         probe = cls(params, _finite_positive("mu", mu), Q_x=Q_x, Q_z=Q_z)
-        xs, wx = probe._start_channel("x_poles", params.x_poles, probe.x_form, 4, mu)
-        zs, wz = probe._start_channel("z_poles", params.z_poles, probe.z_form, 2, mu)
+        xs, wx = probe._start_channel("x_poles", params.x_poles, probe.params.x_form, 4, mu)
+        zs, wz = probe._start_channel("z_poles", params.z_poles, probe.params.z_form, 2, mu)
         pm = dataclasses.replace(probe, x_scale=xs, z_scale=zs)
         theta = list(wx) + list(wz)
         eps = pm.epsilon
         e_x, e_z = eps if isinstance(eps, tuple) else (eps, eps)
-        if pm.tune_epsilon:
-            if pm.per_channel_epsilon:
+        if pm.params.tune_epsilon:
+            if pm.params.per_channel_epsilon:
                 theta += [math.log(e_x), math.log(e_z)]
             else:
                 if e_x != e_z:
                     raise SpecError(f"epsilon = {eps!r} differs per channel: tune eps per "
                                     "channel (per_channel_epsilon) or start from one value")
                 theta.append(math.log(e_x))
-        if pm.tune_mu:
+        if pm.params.tune_mu:
             theta.append(math.log(mu))
-        if pm.tune_Q:
+        if pm.params.tune_Q:
             for Q, n in ((pm.Q_x, 4), (pm.Q_z, 2)):
                 theta += cholesky_parameters(np.eye(n) if Q is None else Q)
         return pm, np.asarray(theta, dtype=np.float64)
@@ -314,7 +280,7 @@ class PoleMap:
         p: np.ndarray = np.asarray([complex(v) for v in poles], dtype=complex)
         if p.shape != (n,):
             raise SpecError(f"{name} must hold {n} starting eigenvalues, got {len(p)}")
-        line = -0.5 * mu - self.margin
+        line = -0.5 * mu - self.params.margin
         if form == "real":
             if np.any(np.imag(p) != 0):
                 raise SpecError(f"{name}: {name[0]}_form = 'real' needs real eigenvalues, got "
@@ -333,18 +299,18 @@ class PoleMap:
             raise SpecError(
                 f"{name} = {tuple(poles)} violates Condition 1 with the tuner's margin: every "
                 f"eigenvalue needs Re(lambda) < -mu/2 - margin = {line:g} (mu = {mu:g}, margin "
-                f"= {self.margin:g}), but the largest real part is {re[0]:g}")
-        gaps = [line - re[0]] + [re[k - 1] - re[k] - self.min_gap for k in range(1, len(re))]
+                f"= {self.params.margin:g}), but the largest real part is {re[0]:g}")
+        gaps = [line - re[0]] + [re[k - 1] - re[k] - self.params.min_gap for k in range(1, len(re))]
         if min(gaps[1:], default=1.0) <= 0:
             raise SpecError(f"{name} = {tuple(poles)}: successive real parts must differ by "
-                            f"more than min_gap = {self.min_gap:g} 1/s (distinct eigenvalues "
-                            "keep Lemma 2's V invertible)")
-        imag = [v - 0.5 * self.min_gap for v in im]
+                            f"more than min_gap = {self.params.min_gap:g} 1/s (distinct "
+                            "eigenvalues keep Lemma 2's V invertible)")
+        imag = [v - 0.5 * self.params.min_gap for v in im]
         if min(imag, default=1.0) <= 0:
             raise SpecError(f"{name}: every |Im(lambda)| must exceed min_gap/2 = "
-                            f"{0.5 * self.min_gap:g}, got {tuple(im)}")
+                            f"{0.5 * self.params.min_gap:g}, got {tuple(im)}")
         scale = tuple(float(g) for g in gaps + imag)
-        return scale, [_unit_gap(self.gap_map)] * len(scale)
+        return scale, [_unit_gap(self.params.gap_map)] * len(scale)
 
 
 @functools.partial(jax.jit, static_argnums=0)
