@@ -272,9 +272,8 @@ def robust_report(result: dict, work: pathlib.Path, rows: list[dict]) -> None:
     theta_r, kept = robust.robust_tune(problem, theta, work / "robust", log=lambda s: None)
     seconds = time.perf_counter() - t
     # the same rounds without the input bound: how much of the worst case the bound holds
-    # (a problem of its own: compiled losses belong to the problem that built them)
     free = dataclasses.replace(problem, spec=dataclasses.replace(spec, constraint=(
-        dataclasses.replace(spec.constraint, input_bound="none"))), _value=None, _grad={})
+        dataclasses.replace(spec.constraint, input_bound="none"))))
     theta_f, _ = robust.robust_tune(free, theta, work / "robust_free", log=lambda s: None)
     sets = {"paper printed": compare.paper_gain_sets(spec.design.mu)["paper printed"],
             "mean-tuned (adam)": problem.pmap.values(theta),

@@ -182,6 +182,24 @@ def test_keep_feasible_keeps_the_bound_only_where_the_spec_sets_one(tiny_problem
         assert 0.0 in state.history["accepted"]  # steps were taken back
 
 
+def test_a_copy_with_another_horizon_compiles_its_own_loss(tiny_problem):
+    """Copies made with dataclasses.replace share the compiled losses: a copy whose horizon
+    differs gets the value of a problem built afresh for its spec, and a copy that changes
+    only the optimiser reuses the compiled function."""
+    prob = tiny_problem
+    theta = prob.theta0
+    v0 = prob.value(theta)[0]
+    spec2 = dataclasses.replace(prob.spec, simulation=dataclasses.replace(
+        prob.spec.simulation, t_final=0.1))
+    v_copy = dataclasses.replace(prob, spec=spec2).value(theta)[0]
+    assert v_copy == pytest.approx(tuning.build_problem(spec2).value(theta)[0], rel=1e-6)
+    assert v_copy != pytest.approx(v0, rel=1e-3)
+    n = len(prob._compiled)
+    same = dataclasses.replace(prob, spec=dataclasses.replace(
+        prob.spec, optimizer=dataclasses.replace(prob.spec.optimizer, iterations=3)))
+    assert same.value(theta)[0] == v0 and len(prob._compiled) == n
+
+
 def test_one_non_finite_loss_after_a_step_sends_theta_back_to_the_best_point(tiny_problem,
                                                                              tmp_path):
     count = {"n": 0}

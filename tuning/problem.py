@@ -111,6 +111,12 @@ class Problem:
         multipliers: (B,) the augmented Lagrangian's multipliers (zeros: the quadratic
             penalty).
         last_excess: the constraint values g (B,) of the last gradient call.
+
+    The compiled objective and gradients are kept in a table that copies made with
+    ``dataclasses.replace`` share; an entry is reused only by a problem whose loss reads
+    the same setup, design map, loss, initial errors and loss-relevant settings (see
+    :meth:`_compile_key`), so that a copy with another horizon or constraint compiles its
+    own.
     """
 
     spec: Spec
@@ -124,8 +130,7 @@ class Problem:
     mode: str = "forward_K"
     multipliers: np.ndarray | None = None
     last_excess: np.ndarray | None = None
-    _value: Callable | None = None
-    _grad: dict[str, Callable] = dataclasses.field(default_factory=dict)
+    _compiled: dict[tuple, Callable] = dataclasses.field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if self.multipliers is None:
@@ -204,15 +209,31 @@ class Problem:
         m = self.multipliers if multipliers is None else multipliers
         return jnp.asarray(np.asarray(m, np.float64), jnp.float64)
 
+    def _compile_key(self, kind: str) -> tuple:
+        """What a compiled function of ``kind`` reads from the problem besides its arguments
+        (theta, the batch, the multipliers): the objects it closes over, by identity (the
+        function keeps them alive), and the settings of the rollout, the design and the
+        constraint term."""
+        s, c = self.spec, self.spec.constraint
+        return (kind, id(self.cfg), id(self.pmap), id(self.loss), id(self.e0),
+                repr(s.simulation), repr(s.design), repr(s.loss), c.input_bound, c.rho,
+                c.smooth_p)
+
+    def _jit(self, kind: str, make: Callable[[], Callable]) -> Callable:
+        """The compiled function of ``kind`` for this problem (built by ``make`` once), with
+        the rollout's CPU options (512-bit vectors, fast math with NaNs honoured) for the
+        whole program."""
+        key = self._compile_key(kind)
+        if key not in self._compiled:
+            self._compiled[key] = jax.jit(make(), compiler_options=CPU_COMPILER_OPTIONS)
+        return self._compiled[key]
+
     def value(self, theta: Any, multipliers: Any = None) -> tuple[float, dict[str, float]]:
         """The objective at theta (forward rollout only) and its parts; ``multipliers``
         default to the problem's."""
         with jax.enable_x64(True):
-            if self._value is None:
-                self._value = jax.jit(lambda th, sc, lam: self._loss_of_theta(th, sc, lam),
-                                      compiler_options=CPU_COMPILER_OPTIONS)
-            v, (parts, _) = self._value(jnp.asarray(theta, jnp.float64), self.scen,
-                                        self._lam(multipliers))
+            fn = self._jit("value", lambda: lambda th, sc, lam: self._loss_of_theta(th, sc, lam))
+            v, (parts, _) = fn(jnp.asarray(theta, jnp.float64), self.scen, self._lam(multipliers))
         return float(v), {k: float(a) for k, a in parts.items()}
 
     def value_and_grad(self, theta: Any,
@@ -222,13 +243,9 @@ class Problem:
         problem's gradient mode."""
         mode = self.mode if mode is None else mode
         with jax.enable_x64(True):
-            if mode not in self._grad:
-                # the rollout's CPU options (512-bit vectors, fast math with NaNs honoured)
-                # apply to the whole differentiated program
-                self._grad[mode] = jax.jit(self._grad_fn(mode),
-                                           compiler_options=CPU_COMPILER_OPTIONS)
-            v, g, (parts, excess) = self._grad[mode](jnp.asarray(theta, jnp.float64),
-                                                     self.scen, self._lam(None))
+            fn = self._jit(f"grad:{mode}", lambda: self._grad_fn(mode))
+            v, g, (parts, excess) = fn(jnp.asarray(theta, jnp.float64), self.scen,
+                                       self._lam(None))
         self.last_excess = np.asarray(excess, np.float64)
         return float(v), np.asarray(g, dtype=np.float64), {k: float(a) for k, a in
                                                            parts.items()}

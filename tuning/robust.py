@@ -167,7 +167,7 @@ def worst_problem(problem: Problem, space: DisturbanceSpace, points: np.ndarray)
                               (plants.mass, plants.inertia, plants.gravity)))
     scen = fj.make_scenarios(problem.cfg, x0s, dist, plants=plants, dtype=problem.dtype)
     return dataclasses.replace(problem, scen=scen, batch=len(points), e0=initial_errors(x0s),
-                               multipliers=None, last_excess=None, _value=None, _grad={})
+                               multipliers=None, last_excess=None, _compiled={})
 
 
 def robust_tune(problem: Problem, theta: np.ndarray, out: pathlib.Path, *,
