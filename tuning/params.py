@@ -236,8 +236,8 @@ class PoleMap:
         mu > 0.
         """
         probe = cls(params, _finite_positive("mu", mu), Q_x=Q_x, Q_z=Q_z)
-        xs, wx = probe._start_channel("x_poles", params.x_poles, probe.params.x_form, 4, mu)
-        zs, wz = probe._start_channel("z_poles", params.z_poles, probe.params.z_form, 2, mu)
+        xs, wx = probe._start_channel("x_poles", params.x_poles, params.x_form, 4, mu)
+        zs, wz = probe._start_channel("z_poles", params.z_poles, params.z_form, 2, mu)
         pm = dataclasses.replace(probe, x_scale=xs, z_scale=zs)
         theta = list(wx) + list(wz)
         eps = pm.epsilon

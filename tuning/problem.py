@@ -52,14 +52,9 @@ def base_config(spec: Spec) -> fj.Config:
     eigenvalues break Condition 1 or eps <= 0."""
     d, p, s = spec.design, spec.params, spec.simulation
     return fj.paper_setup(
-        x_poles=p.x_poles, z_poles=p.z_poles, epsilon=start_epsilon(spec), mu=d.mu,
+        x_poles=p.x_poles, z_poles=p.z_poles, epsilon=p.start_epsilon, mu=d.mu,
         rho=d.rho, robust=d.robust, p_method=d.p_method, control_period=s.control_period,
         saturate=s.saturate, divergence_limit=DIVERGENCE_LIMIT)
-
-
-def start_epsilon(spec: Spec) -> Any:
-    """The starting eps: one value, or the pair (eps_x, eps_z) where they differ."""
-    return spec.params.start_epsilon
 
 
 def pole_map(spec: Spec) -> tuple[PoleMap, np.ndarray]:
