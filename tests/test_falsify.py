@@ -20,6 +20,7 @@ from hypothesis import strategies as st
 import fasjax as fj
 from fasjax import falsify as fz
 from fasjax._reference import state_on_reference
+from fasjax.errors import SpecError
 from fasjax.falsify import DisturbanceSpace, Property, project_l1, spread_frequencies
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -135,6 +136,8 @@ x0_half_width = [0.02, 0.02, 0.01, 0.0, 0.0, 0.0]
 name = "max_abs_ex"
 threshold = 0.005
 t_start = 0.5
+[options.gradient]
+starts = 4
 """
 
 
@@ -240,6 +243,101 @@ class _QuadraticEvaluator:
         return out
 
 
+def _small_space():
+    """Two disturbed channels of three coefficients (bias, one sine, one cosine), a mass box
+    and one initial-state entry: 6 x 6 x 2 x 2 = 144 vertices, few enough to enumerate."""
+    return DisturbanceSpace(frequencies=(2.0,), amplitude=(0.02, 0.0, 0.05), x0_centre=ON_REF,
+                            bias=True, mass=(0.9, 1.1),
+                            x0_half_width=(0.1, 0.0, 0.0, 0.0, 0.0, 0.0))
+
+
+def _vertices(space):
+    """Every vertex of the space, enumerated: each l1 block at +-1 on one coefficient, each
+    box entry at +-1."""
+    import itertools
+
+    k = space.n_coefficients
+    corners = [s * np.eye(k)[j] for j in range(k) for s in (1.0, -1.0)]
+    boxes = space.size - len(space.active) * k
+    out = [np.concatenate(list(blocks) + [np.asarray(signs)])
+           for blocks in itertools.product(corners, repeat=len(space.active))
+           for signs in itertools.product((1.0, -1.0), repeat=boxes)]
+    return np.asarray(out)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(0, 2**31 - 1))
+def test_vertex_maximises_a_linear_function_over_the_space(seed):
+    space = _small_space()
+    verts = _vertices(space)
+    assert verts.shape == (144, space.size)
+    g = np.random.default_rng(seed).standard_normal((3, space.size))
+    v = space.vertex(g)
+    assert np.all(space.contains(v))
+    np.testing.assert_allclose(np.sum(g * v, axis=1), np.max(g @ verts.T, axis=1), rtol=1e-12)
+    # no point of the space does better (random points inside it)
+    z = space.project(3 * np.random.default_rng(seed + 1).standard_normal((400, space.size)))
+    assert np.all(np.max(g @ z.T, axis=1) <= np.sum(g * v, axis=1) + 1e-12)
+
+
+class _PeakEvaluator:
+    """The Evaluator's interface on the peak of a linear response, max_r |M z|_r (convex,
+    no rollout): its maximum over the space lies at a vertex."""
+
+    def __init__(self, M, budget, gradient_cost=2.0):
+        self.M, self.budget, self.gradient_cost = M, float(budget), gradient_cost
+        self.rollouts, self.calls, self.best_value = 0.0, [], -np.inf
+
+    def cost(self, n, grad):
+        return n * (self.gradient_cost if grad else 1.0)
+
+    def affordable(self, n, grad):
+        return self.rollouts + self.cost(n, grad) <= self.budget
+
+    def __call__(self, z, grad=False):
+        self.rollouts += self.cost(len(z), grad)
+        y = z @ self.M.T
+        r = np.argmax(np.abs(y), axis=1)
+        value = np.abs(y[np.arange(len(z)), r])
+        self.best_value = max(self.best_value, float(np.max(value)))
+        out = {"exact": value, "smooth": value, "admissible": np.ones(len(z), bool)}
+        if grad:
+            out["grad"] = np.sign(y[np.arange(len(z)), r])[:, None] * self.M[r]
+        self.calls.append((np.array(z), value, out.get("grad")))
+        return out
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_vertex_ascent_climbs_a_convex_peak_to_its_maximum(seed):
+    from fasjax.falsify._search import gradient_ascent
+
+    space = _small_space()
+    verts = _vertices(space)
+    M = np.random.default_rng(seed).standard_normal((5, space.size))
+    best = np.max(np.abs(verts @ M.T))  # the maximum, at a vertex
+    ev = _PeakEvaluator(M, budget=(2.0 + 1.0) * 4 * 12)
+    gradient_ascent(ev, space, np.random.default_rng(seed), 32, starts=4)
+    assert ev.best_value == pytest.approx(best, rel=1e-12)
+    assert ev.rollouts <= ev.budget
+    # calls alternate: gradients at the points, then the vertices they pick
+    grads, vertices = ev.calls[0::2], ev.calls[1::2]
+    assert all(g is not None for _, _, g in grads) and all(g is None for _, _, g in vertices)
+    restarts = 0
+    for (z, f, g), (v, fv, _), nxt in zip(grads, vertices, grads[1:] + [None], strict=True):
+        assert z.shape == (4, space.size)
+        # each vertex maximises the linearisation over every vertex of the space ...
+        np.testing.assert_allclose(np.sum(g * v, axis=1), np.max(g @ verts.T, axis=1),
+                                   rtol=1e-12)
+        # ... and, the peak being convex, does not lower the value (f(v) >= f + <g, v - z>)
+        assert np.all(fv >= f - 1e-12)
+        if nxt is not None:  # a point moves to its vertex unless it was already there
+            stay = np.all(np.abs(v - z) <= 1e-12, axis=1)
+            np.testing.assert_array_equal(nxt[0][~stay], v[~stay])
+            assert not np.any(np.all(np.abs(nxt[0][stay] - v[stay]) <= 1e-12, axis=1))
+            restarts += int(stay.sum())
+    assert restarts > 0
+
+
 def test_screened_ascent_starts_from_the_best_monte_carlo_points():
     from fasjax.falsify._search import gradient_ascent
 
@@ -247,7 +345,8 @@ def test_screened_ascent_starts_from_the_best_monte_carlo_points():
     peak = space.project(space.sample(np.random.default_rng(5), 1))[0]
     ev = _QuadraticEvaluator(peak, budget=400)
     gradient_ascent(ev, space, np.random.default_rng(0), 4, screen=0.25)
-    screened = [z for z, g in ev.calls if not g]
+    first = next(i for i, (_, g) in enumerate(ev.calls) if g)
+    screened = [z for z, _ in ev.calls[:first]]
     assert sum(len(z) for z in screened) == 100  # a quarter of the budget, 4 points a call
     pool = np.concatenate(screened)
     best = pool[np.argsort(np.sum((pool - peak) ** 2, axis=1), kind="stable")[:4]]
@@ -273,3 +372,19 @@ def test_falsify_figures_and_summary_pass_the_checks(tmp_path):
     assert [r["property"] for r in summary["results"]] == ["max_abs_ex"]
     report = (tmp_path / "out" / "report.md").read_text()
     assert report.index("## Findings") < report.index("## `fas`")
+
+
+@pytest.mark.parametrize("table, value, words", [
+    ("gradient", "starts = 0", ("options.gradient.starts", "integer >= 1")),
+    ("gradient", "optimizer = 'vertx'", ("options.gradient.optimizer", "vertex")),
+    ("cma_es", "popsize = 2.5", ("options.cma_es.popsize", "integer")),
+])
+def test_method_options_are_checked_before_anything_runs(table, value, words):
+    text = TINY.replace("[options.gradient]\nstarts = 4\n", "").format(
+        methods='["gradient", "cma_es"]') + f"[options.{table}]\n{value}\n"
+    with pytest.raises(SpecError) as err:
+        fz.parse_spec(text)
+    assert all(w in str(err.value) for w in words), str(err.value)
+    default = TINY.replace("[options.gradient]\nstarts = 4\n", "")
+    assert fz.parse_spec(default.format(methods='["gradient"]'))["options"]["gradient"][
+        "starts"] == 8

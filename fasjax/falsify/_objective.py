@@ -163,20 +163,25 @@ class Objective:
         done.add((n, grad))
         return time.perf_counter() - t0
 
-    def gradient_cost(self, z: np.ndarray, repeats: int = 3) -> float:
-        """What a gradient of a batch costs in forward rollouts of the same batch: the ratio
-        of the median wall times of ``repeats`` calls each, after compilation."""
-        self.warm_up(len(z), False)
+    def gradient_cost(self, z: np.ndarray, repeats: int = 3,
+                      unit: np.ndarray | None = None) -> float:
+        """What the gradient of one point of the batch ``z`` costs in rollouts: the median
+        wall time of ``repeats`` gradient calls per point of ``z``, over that of forward calls
+        per point of ``unit`` (default ``z``), the batch whose rollouts are the budget's unit
+        (the derivative-free methods' batch, so that a gradient of fewer points is charged
+        the time a forward rollout of theirs takes), after compilation."""
+        u = z if unit is None else unit
+        self.warm_up(len(u), False)
         self.warm_up(len(z), True)
         fwd, grad = [], []
         for _ in range(repeats):
             t0 = time.perf_counter()
-            self.values(z)
-            fwd.append(time.perf_counter() - t0)
+            self.values(u)
+            fwd.append((time.perf_counter() - t0) / len(u))
             t0 = time.perf_counter()
             self.values_and_grads(z)
-            grad.append(time.perf_counter() - t0)
-        return statistics.median(grad) / max(statistics.median(fwd), 1e-9)
+            grad.append((time.perf_counter() - t0) / len(z))
+        return statistics.median(grad) / max(statistics.median(fwd), 1e-12)
 
 
 @dataclasses.dataclass

@@ -27,7 +27,7 @@ from ._objective import Evaluator, Objective
 from ._properties import PROPERTIES, Property
 from ._report import write_figures, write_history, write_report
 from ._result import FalsifyResult, MethodRun
-from ._search import batch_shape, run_method
+from ._search import batch_shape, method_batch, run_method
 from ._space import DisturbanceSpace, space_from_settings
 
 #: everything ``fasjax falsify`` writes into its folder (what ``fresh`` removes)
@@ -162,8 +162,9 @@ def _gradient_cost(spec: Mapping[str, Any], obj: Objective, space: DisturbanceSp
     if key not in calibration:
         bar.compiling()
         bar.describe(f"compiling and timing the gradient of {key}")
-        z = space.project(space.sample(np.random.default_rng(0), spec["batch"]))
-        calibration[key] = float(obj.gradient_cost(z))
+        n = method_batch("gradient", spec["batch"], spec["options"]["gradient"])
+        z = space.project(space.sample(np.random.default_rng(0), max(n, spec["batch"])))
+        calibration[key] = float(obj.gradient_cost(z[:n], unit=z[:spec["batch"]]))
         write_json_cache(path, calibration)
     return float(calibration[key])
 
@@ -171,10 +172,12 @@ def _gradient_cost(spec: Mapping[str, Any], obj: Objective, space: DisturbanceSp
 def _search(spec: Mapping[str, Any], obj: Objective, space: DisturbanceSpace, method: str,
             seed: int, cost: float, path: pathlib.Path, bar: Any) -> MethodRun:
     ev = Evaluator(obj, path, cost if method == "gradient" else 1.0, spec["budget"])
-    n, grad = batch_shape(method, spec["batch"], spec["budget"], ev.gradient_cost)
+    batch = method_batch(method, spec["batch"], spec["options"][method])
+    n, grad = batch_shape(method, batch, spec["budget"], ev.gradient_cost)
     bar.compiling()
     bar.describe(f"{method}")
-    compile_s = obj.warm_up(n, grad)
+    # the gradient method's forward calls (its vertices, a screen) are compiled here too
+    compile_s = obj.warm_up(n, grad) + (obj.warm_up(n, False) if grad else 0.0)
     done = [0.0]
 
     def advance() -> None:
@@ -183,7 +186,7 @@ def _search(spec: Mapping[str, Any], obj: Objective, space: DisturbanceSpace, me
 
     ev.on_call = advance
     bar.describe(f"{path.stem.replace('__', ' ')}")
-    run_method(method, ev, space, seed, spec["batch"], spec["options"][method])
+    run_method(method, ev, space, seed, batch, spec["options"][method])
     bar.update(spec["budget"] - done[0])  # what the last, unaffordable call left unspent
     r = ev.record
     return MethodRun(method=method, seed=seed, best_value=ev.best_value, best_z=ev.best_z,

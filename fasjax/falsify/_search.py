@@ -5,30 +5,41 @@ Every method maximises the property's objective over the space, evaluates batche
 call its cost in rollouts and keeps the best admissible point), and stops when the next call
 would exceed the budget. Each is deterministic given its seed and the objective's values.
 
-* ``gradient``: projected gradient ascent from ``batch`` starts at once (drawn like
-  Monte-Carlo's points), in the space's normalised coordinates: each start steps along its
-  own gradient scaled to unit length (``optimizer = "normalized_sgd"``, optax's SGD on the
-  normalised gradients; ``"adam"`` is optax's Adam on the raw ones), the learning rate
-  decaying by a cosine schedule over the iterations the budget allows; after each step the
-  points are projected back onto the space. Each iteration's forward pass gives the exact
-  objectives of the current points. With ``screen`` > 0 that share of the budget first
-  goes to Monte-Carlo points, and the ascent starts from the best of them (a multi-start
-  whose starts are screened). Normalised steps suit the l1 ball: the projection then
-  concentrates the coefficients on the directions of largest gain, toward the ball's
-  corners where a worst case of a linear response lies, where Adam's per-coordinate steps
-  of equal size spread them over every coefficient.
-* ``monte_carlo``: independent points drawn from the space (:meth:`DisturbanceSpace.sample`).
+* ``gradient``: gradient ascent from ``starts`` points at once (drawn like Monte-Carlo's
+  points), in the space's normalised coordinates. Each iteration's forward pass gives the
+  exact objectives of the current points and the gradients of the smooth ones.
 
-The derivative-free methods maximise the exact objective (the penalised smooth one where
-Assumption 2 is broken); the gradient method ascends the smooth one, whose gradient does not jump
-when the peak moves from one instant to another.
+  - ``optimizer = "vertex"`` (the default): each start jumps to the vertex of the space that
+    maximises the objective's linearisation at its point (:meth:`DisturbanceSpace.vertex`:
+    each channel's whole amplitude on the coefficient of largest gradient, each box at the
+    corner the gradient's signs pick): the conditional-gradient (Frank-Wolfe) step of length
+    one, or the successive linearisation of convex maximisation. The peak of a linear
+    response (a maximum over time of the absolute value of a linear function of the point)
+    is convex in the point and the space is a polytope, so that its maximum lies at a vertex
+    and each such step cannot lower it: f(v) >= f(z) + <g, v - z> >= f(z). The closed loop
+    is nearly linear in the disturbance, so this nearly holds for its objectives. A start
+    whose vertex repeats (a fixed point: no vertex has a larger linearisation) starts again
+    from a new random point, so that the budget explores other vertices.
+  - ``"normalized_sgd"``: each start steps along its own gradient scaled to unit length
+    (optax's SGD on the normalised gradients); ``"adam"`` is optax's Adam on the raw ones;
+    both with the learning rate decaying by a cosine schedule over the iterations the budget
+    allows, the points projected back onto the space after each step.
+
+  With ``screen`` > 0 that share of the budget first goes to Monte-Carlo points, and the
+  ascent starts from the best of them (a multi-start whose starts are screened).
+* ``monte_carlo``: independent points drawn from the space (:meth:`DisturbanceSpace.sample`).
 * ``cma_es``: CMA-ES (the ``cma`` package) on the normalised coordinates, the objective
   evaluated at the projection of each candidate minus a penalty ``|x - P(x)|^2`` that keeps
-  the distribution near the space, with the population ``batch`` and restarts from a new
+  the distribution near the space, with the population ``popsize`` (default ``batch``; the
+  ``cma`` package's own default is 4 + 3 ln n for n coordinates) and restarts from a new
   random mean when it stops before the budget is spent.
 * ``one_plus_one``: ``batch`` independent (1+1) evolution strategies run side by side
   (Gaussian steps from each chain's best point, projected; step size by the 1/5 success
   rule: x e^0.8 after a success, x e^-0.2 after a failure).
+
+The derivative-free methods maximise the exact objective (the penalised smooth one where
+Assumption 2 is broken); the gradient method ascends the smooth one, whose gradient does not
+jump when the peak moves from one instant to another.
 """
 
 from __future__ import annotations
@@ -46,10 +57,18 @@ from ._space import DisturbanceSpace
 METHODS: tuple[str, ...] = ("gradient", "monte_carlo", "cma_es", "one_plus_one")
 
 
+def method_batch(method: str, batch: int, options: dict[str, Any] | None) -> int:
+    """The points a method evaluates together: the gradient method's ``starts`` and
+    CMA-ES's ``popsize`` where its options give them, else the spec's ``batch``."""
+    key = {"gradient": "starts", "cma_es": "popsize"}.get(method)
+    given = (options or {}).get(key) if key else None
+    return int(given) if given else int(batch)
+
+
 def batch_shape(method: str, batch: int, budget: float, gradient_cost: float
                 ) -> tuple[int, bool]:
-    """``(points per call, whether the calls take gradients)`` of a method: what it
-    compiles."""
+    """``(points per call, whether the calls take gradients)`` of a method given its
+    :func:`method_batch`: what it compiles."""
     if method == "gradient":
         return gradient_starts(batch, budget, gradient_cost), True
     if method == "cma_es":
@@ -63,18 +82,20 @@ def gradient_starts(batch: int, budget: float, gradient_cost: float) -> int:
     return max(1, min(batch, int(budget // gradient_cost)))
 
 
-OPTIMIZERS: tuple[str, ...] = ("normalized_sgd", "adam")
+OPTIMIZERS: tuple[str, ...] = ("vertex", "normalized_sgd", "adam")
 
 
 def gradient_ascent(ev: Evaluator, space: DisturbanceSpace, rng: np.random.Generator,
                     batch: int, *, learning_rate: float = 0.2, sample: str = "surface",
-                    optimizer: str = "normalized_sgd", screen: float = 0.0) -> None:
-    """Projected gradient ascent from ``batch`` starts until the budget is spent; with
-    ``screen`` > 0, that share of the budget first goes to Monte-Carlo points and the ascent
-    starts from the ``batch`` best of them."""
+                    optimizer: str = "vertex", screen: float = 0.0,
+                    starts: int | None = None) -> None:
+    """Gradient ascent from ``starts`` (default ``batch``) points until the budget is spent,
+    by vertex steps or projected steps (see the module's docstring); with ``screen`` > 0,
+    that share of the budget first goes to Monte-Carlo points and the ascent starts from the
+    best of them. ``learning_rate`` is the projected steps' (a vertex step has none)."""
     import optax
 
-    n = gradient_starts(batch, ev.budget, ev.gradient_cost)
+    n = gradient_starts(starts or batch, ev.budget, ev.gradient_cost)
     if screen > 0:
         pool, values = [], []
         while ev.rollouts + ev.cost(n, False) <= screen * ev.budget and \
@@ -89,6 +110,9 @@ def gradient_ascent(ev: Evaluator, space: DisturbanceSpace, rng: np.random.Gener
             z = space.project(space.sample(rng, n, sample))
     else:
         z = space.project(space.sample(rng, n, sample))
+    if optimizer == "vertex":
+        _vertex_ascent(ev, space, rng, z, sample)
+        return
     iterations = max(1, int((ev.budget - ev.rollouts) // ev.cost(n, True)))
     schedule = optax.cosine_decay_schedule(learning_rate, iterations, alpha=0.1)
     normalized = optimizer == "normalized_sgd"
@@ -107,6 +131,33 @@ def gradient_ascent(ev: Evaluator, space: DisturbanceSpace, rng: np.random.Gener
         z = space.project(z + np.asarray(updates, np.float64))
 
 
+def _vertex_ascent(ev: Evaluator, space: DisturbanceSpace, rng: np.random.Generator,
+                   z: np.ndarray, sample: str) -> None:
+    """Vertex steps from the points z until the budget is spent. Each iteration takes the
+    gradients at the points, evaluates the vertices they pick (a forward call: the step's
+    line search at length one, which also finds a counterexample a gradient call earlier),
+    and moves each point to its vertex where that did not lower its smooth objective; a
+    point whose vertex is its own (a fixed point) or lowered it starts again from a random
+    point."""
+    while ev.affordable(len(z), True):
+        out = ev(z, grad=True)
+        g = np.where(np.isfinite(out["grad"]), out["grad"], 0.0)
+        v = space.vertex(g)
+        again = np.all(np.abs(v - z) <= 1e-12, axis=1)
+        if not ev.affordable(len(z), False):
+            return
+        worse = _smooth(ev(v)) < _smooth(out)
+        again |= worse
+        z = v
+        if again.any():
+            z[again] = space.project(space.sample(rng, int(again.sum()), sample))
+
+
+def _smooth(out: dict[str, Any]) -> np.ndarray:
+    """The smooth objective the gradient ascends, a failure as -inf."""
+    return np.nan_to_num(np.asarray(out["smooth"], np.float64), nan=-np.inf)
+
+
 def monte_carlo(ev: Evaluator, space: DisturbanceSpace, rng: np.random.Generator,
                 batch: int, *, sample: str = "surface") -> None:
     """Independent points drawn from the space, ``batch`` at a time."""
@@ -115,11 +166,12 @@ def monte_carlo(ev: Evaluator, space: DisturbanceSpace, rng: np.random.Generator
 
 
 def cma_es(ev: Evaluator, space: DisturbanceSpace, rng: np.random.Generator, batch: int,
-           *, sigma: float = 0.3, penalty: float = 1.0) -> None:
-    """CMA-ES with restarts on the normalised coordinates (maximising the objective)."""
+           *, sigma: float = 0.3, penalty: float = 1.0, popsize: int | None = None) -> None:
+    """CMA-ES with restarts on the normalised coordinates (maximising the objective), with
+    the population ``popsize`` (default ``batch``)."""
     import cma
 
-    popsize = max(batch, 2)
+    popsize = max(popsize or batch, 2)
     while ev.affordable(popsize, False):
         x0 = space.project(space.sample(rng, 1, "uniform"))[0]
         es = cma.CMAEvolutionStrategy(x0, sigma, {"popsize": popsize, "verbose": -9,

@@ -197,6 +197,24 @@ class DisturbanceSpace:
         z[..., m:] = np.clip(z[..., m:], -1.0, 1.0)
         return z
 
+    def vertex(self, g: np.ndarray) -> np.ndarray:
+        """The point of the space that maximises the linear function ``<g, z>`` for each row
+        of ``g`` (..., size): a vertex, each channel's whole l1 ball on its coefficient of
+        largest ``|g|`` with that coefficient's sign (the first on a tie), each box entry at
+        the end the sign of its ``g`` picks (its centre where ``g`` is 0). The linear
+        maximisation oracle of the conditional-gradient (Frank-Wolfe) method."""
+        g = np.asarray(g, dtype=np.float64)
+        out = np.zeros_like(g)
+        m = len(self.active) * self.n_coefficients
+        if m:
+            blocks = g[..., :m].reshape(g.shape[:-1] + (len(self.active), self.n_coefficients))
+            j = np.argmax(np.abs(blocks), axis=-1)[..., None]
+            v = np.zeros_like(blocks)
+            np.put_along_axis(v, j, np.sign(np.take_along_axis(blocks, j, axis=-1)), axis=-1)
+            out[..., :m] = v.reshape(g.shape[:-1] + (m,))
+        out[..., m:] = np.sign(g[..., m:])
+        return out
+
     def contains(self, z: np.ndarray, tol: float = 1e-9) -> np.ndarray:
         """Whether each point lies in the space (within ``tol``)."""
         coef, *_ = self._split(np.asarray(z, float))

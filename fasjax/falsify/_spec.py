@@ -6,12 +6,13 @@ Top-level keys (defaults in brackets):
 * ``controllers``: registered names or tables ``{name, label, gains}`` [``["fas"]``];
 * ``methods``: any of ``gradient``, ``monte_carlo``, ``cma_es``, ``one_plus_one`` [all four];
 * ``seeds`` [``[0]``]; ``budget``: rollouts per method, property, controller and seed
-  [2000]; ``batch``: points evaluated together (the gradient's starts, the (1+1)-ES chains,
-  CMA-ES's population, Monte-Carlo's batch) [32];
+  [2000]; ``batch``: points evaluated together (the (1+1)-ES chains, CMA-ES's population,
+  Monte-Carlo's batch; the gradient's starts are ``options.gradient.starts``) [32];
 * ``gradient``: ``"reverse"`` or ``"forward"`` mode [reverse]; ``gradient_cost``: what a
   gradient costs in rollouts per point, ``"auto"`` (measured once per folder, after
-  compilation: the ratio of a gradient's wall time to a forward rollout's of the same batch)
-  or a number [auto]; ``smooth_p``: exponent of the smooth maxima the gradient ascends [32];
+  compilation: a gradient's wall time per point of the gradient's starts over a forward
+  rollout's per point of ``batch``) or a number [auto]; ``smooth_p``: exponent of the
+  smooth maxima the gradient ascends [32];
 * ``[setup]``: the base configuration (as a sweep's: ``gains``, ``x0``, any Config setting);
 * ``[space]``: ``frequencies`` (K) [8], ``omega_min``, ``omega_max`` (rad/s) [0.2, 20.0],
   ``spacing`` ("log" or "linear") [log], ``bias`` [true], ``amplitude`` (the three peak
@@ -20,12 +21,13 @@ Top-level keys (defaults in brackets):
   ``x0_half_width`` (6 half-widths of the initial state's box about ``setup.x0``) [zeros];
 * ``[[properties]]``: ``name`` (see :data:`fasjax.falsify.PROPERTIES`), ``threshold`` (in the
   property's unit), ``t_start`` (s) [horizon / 2], ``assumption2`` [false], ``penalty`` [10];
-* ``[options.METHOD]``: the methods' settings: ``gradient.learning_rate`` [0.2],
-  ``gradient.optimizer`` ("normalized_sgd" or "adam") [normalized_sgd],
+* ``[options.METHOD]``: the methods' settings: ``gradient.starts`` (the points ascended
+  together) [8], ``gradient.optimizer`` ("vertex", "normalized_sgd"
+  or "adam") [vertex], ``gradient.learning_rate`` (of the last two) [0.2],
   ``gradient.screen`` (the share of the budget spent on Monte-Carlo points whose best start
   the ascent) [0],
-  ``cma_es.sigma`` [0.3], ``one_plus_one.sigma`` [0.3], ``monte_carlo.sample`` ("surface"
-  or "uniform") [surface].
+  ``cma_es.sigma`` [0.3], ``cma_es.popsize`` [``batch``], ``one_plus_one.sigma`` [0.3],
+  ``monte_carlo.sample`` ("surface" or "uniform") [surface].
 """
 
 from __future__ import annotations
@@ -54,10 +56,10 @@ SPACE_KEYS: tuple[str, ...] = ("frequencies", "omega_min", "omega_max", "spacing
 PROPERTY_KEYS: tuple[str, ...] = ("name", "threshold", "t_start", "assumption2", "penalty")
 #: each method's settings and their defaults
 METHOD_OPTIONS: dict[str, dict[str, Any]] = {
-    "gradient": {"learning_rate": 0.2, "sample": "surface", "optimizer": "normalized_sgd",
-                 "screen": 0.0},
+    "gradient": {"starts": 8, "optimizer": "vertex", "learning_rate": 0.2,
+                 "sample": "surface", "screen": 0.0},
     "monte_carlo": {"sample": "surface"},
-    "cma_es": {"sigma": 0.3, "penalty": 1.0},
+    "cma_es": {"sigma": 0.3, "penalty": 1.0, "popsize": None},
     "one_plus_one": {"sigma": 0.3, "sample": "surface"},
 }
 SAMPLES: tuple[str, ...] = ("surface", "uniform")
@@ -147,6 +149,8 @@ def _options(raw: Any, methods: list[str]) -> dict[str, dict[str, Any]]:
                 opts[key] = _spec.choice(where, value, SAMPLES)
             elif key == "optimizer":
                 opts[key] = _spec.choice(where, value, OPTIMIZERS)
+            elif key in ("starts", "popsize"):
+                opts[key] = _spec.integer(where, value)
             elif key == "screen":
                 opts[key] = _spec.number(where, value)
                 if not 0.0 <= opts[key] <= 0.9:
