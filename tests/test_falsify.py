@@ -280,19 +280,13 @@ def test_vertex_maximises_a_linear_function_over_the_space(seed):
     assert np.all(np.max(g @ z.T, axis=1) <= np.sum(g * v, axis=1) + 1e-12)
 
 
-class _PeakEvaluator:
+class _PeakEvaluator(_QuadraticEvaluator):
     """The Evaluator's interface on the peak of a linear response, max_r |M z|_r (convex,
     no rollout): its maximum over the space lies at a vertex."""
 
     def __init__(self, M, budget, gradient_cost=2.0):
-        self.M, self.budget, self.gradient_cost = M, float(budget), gradient_cost
-        self.rollouts, self.calls, self.best_value = 0.0, [], -np.inf
-
-    def cost(self, n, grad):
-        return n * (self.gradient_cost if grad else 1.0)
-
-    def affordable(self, n, grad):
-        return self.rollouts + self.cost(n, grad) <= self.budget
+        super().__init__(None, budget, gradient_cost)
+        self.M, self.best_value = M, -np.inf
 
     def __call__(self, z, grad=False):
         self.rollouts += self.cost(len(z), grad)
