@@ -1,8 +1,9 @@
 """Min-max robust tuning with the worst-case search of :mod:`fasjax.falsify`.
 
-Round after round: a projected gradient ascent (:func:`fasjax.falsify.run_method`, method
-"gradient") searches the declared disturbance space (:class:`tuning.spec.Robust`) for the
-scenarios on which the current gains do worst, by the tuning loss of one trajectory; the
+Round after round: a gradient ascent (:func:`fasjax.falsify.run_method`, method
+"gradient", with the ``[robust] search`` optimizer) searches the declared disturbance space
+(:class:`tuning.spec.Robust`) for the scenarios on which the current gains do worst, by the
+tuning loss of one trajectory; the
 ``keep`` worst join a worst-case batch W that is kept for good; then the gains take
 ``steps`` optimiser steps on ``mean over the training batch + weight x mean over W`` (each
 part with its own input-bound multipliers). The worst cases start exactly on the reference,
@@ -83,7 +84,8 @@ def worst_case(problem: Problem, values: dict[str, Any], seed: int,
     space = robust_space(problem.spec, problem.cfg)
     obj = search_objective(problem, values, space)
     ev = Evaluator(obj, cache, gradient_cost=1.0, budget=float(r.starts * r.search_steps))
-    run_method("gradient", ev, space, seed, r.starts, {"learning_rate": r.learning_rate})
+    run_method("gradient", ev, space, seed, r.starts,
+               {"learning_rate": r.learning_rate, "optimizer": r.search})
     assert ev.best_z is not None
     return ev.best_value, ev.best_z
 
@@ -188,7 +190,7 @@ def robust_tune(problem: Problem, theta: np.ndarray, out: pathlib.Path, *,
         ev = Evaluator(obj, folder / f"search_{k}.npz", gradient_cost=1.0,
                        budget=float(r.starts * r.search_steps))
         run_method("gradient", ev, space, spec.baseline.seed + 1000 + k, r.starts,
-                   {"learning_rate": r.learning_rate})
+                   {"learning_rate": r.learning_rate, "optimizer": r.search})
         points = _worst_points(ev, r.keep)
         kept.append(points)
         log(f"robust round {k + 1}/{r.rounds}: worst loss of one trajectory "

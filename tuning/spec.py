@@ -16,6 +16,7 @@ from typing import Any
 from fasjax import PRINTED_X_POLES, PRINTED_Z_POLES, _budget, _spec
 from fasjax._simulate import steps_for
 from fasjax.errors import FasjaxError, SpecError, SpecTypeError
+from fasjax.falsify._search import OPTIMIZERS
 
 
 @dataclasses.dataclass(frozen=True)
@@ -220,7 +221,9 @@ class Robust:
     current gains, the ``keep`` worst join the training batch (weighed ``weight`` against
     the sampled batch), and ``steps`` gain iterations follow, with the spec's optimiser at
     ``gain_learning_rate`` (a refinement of tuned gains: a smaller step than from the
-    paper's gains). The space: Fourier series of
+    paper's gains). ``search`` is the ascent's optimizer (:mod:`fasjax.falsify`'s
+    ``"vertex"`` steps, or ``"normalized_sgd"`` at ``learning_rate``). The space: Fourier
+    series of
     ``frequencies`` frequencies in [omega_min, omega_max] (rad/s) with peak bounds
     ``amplitude`` (m/s^2, m/s^2, rad/s^2) and a bias, the true mass and inertia in boxes."""
 
@@ -239,6 +242,7 @@ class Robust:
     inertia: tuple = (0.009, 0.011)
     learning_rate: float = 0.2
     gain_learning_rate: float = 0.05
+    search: str = "vertex"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -272,6 +276,8 @@ class Spec:
 
 GRADIENT_MODES: tuple[str, ...] = ("forward", "forward_K", "reverse")
 CONSTRAINTS: tuple[str, ...] = ("augmented_lagrangian", "penalty", "none")
+#: the worst-case searches' optimizers (those of ``fasjax falsify``'s gradient method)
+SEARCH_OPTIMIZERS: tuple[str, ...] = OPTIMIZERS
 
 
 def _coerce(section: str, name: str, default: Any, value: Any) -> Any:
@@ -453,6 +459,7 @@ def validate(spec: Spec) -> None:
     for name in ("weight", "omega_min", "omega_max", "learning_rate", "gain_learning_rate"):
         _check(_finite_pos(getattr(r, name)),
                f"[robust] {name} must be finite and > 0, got {getattr(r, name)!r}")
+    _spec.choice("[robust] search", r.search, SEARCH_OPTIMIZERS)
     _check(r.omega_min <= r.omega_max, f"[robust] omega_min must be <= omega_max, got "
                                        f"{r.omega_min} > {r.omega_max}")
     amplitude = _spec.vector("[robust] amplitude", list(r.amplitude), 3)
