@@ -78,9 +78,14 @@ def _falsify_rows(data: Mapping[str, Any]) -> list[list[Any]]:
     cost = data.get("gradient_cost", {})
     for mode in ("reverse", "forward"):
         if mode in cost:
-            rows.append([f"a gradient in {mode} mode, in rollouts of the batch", cost[mode], ""])
+            rows.append([f"a gradient of one point in {mode} mode, in rollouts of the "
+                         "derivative-free methods' batch", cost[mode], ""])
     rows.append(["best objective any search found (max|e_x| / threshold)",
                  data.get("best_value"), ""])
+    if data.get("superposition_peak") is not None:
+        rows.append(["largest objective of any vertex of the space if the closed loop "
+                     "superposes (one rollout per coordinate and vehicle corner)",
+                     data["superposition_peak"], ""])
     for name, m in data.get("methods", {}).items():
         best = m.get("best_at", {})
         if best:
@@ -93,6 +98,8 @@ def _falsify_rows(data: Mapping[str, Any]) -> list[list[Any]]:
     for other, label in (("monte_carlo", "Monte Carlo"), ("cma_es", "CMA-ES")):
         if other in verdicts:
             v = verdicts[other]
+            if v.get("method", other) != other:
+                label = f"{label} (`{v['method']}`)"
             rows.append([f"rollouts {label} needs, against the gradient search",
                          f"{_fmt(v.get('rollout_ratio'))}×", f"≥ {_fmt(v.get('target'))}×"])
     if "value_vs_mc" in verdicts:
