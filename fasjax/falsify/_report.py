@@ -21,7 +21,7 @@ from ._result import FalsifyResult, MethodRun
 #: the share of the best value a method must reach to count as having found it
 REACH = 0.95
 METHOD_STYLE: dict[str, dict[str, str]] = {
-    "gradient": {"color": "tab:blue", "label": "gradient (projected Adam)"},
+    "gradient": {"color": "tab:blue", "label": "gradient ascent"},
     "monte_carlo": {"color": "tab:gray", "label": "Monte Carlo"},
     "cma_es": {"color": "tab:orange", "label": "CMA-ES"},
     "one_plus_one": {"color": "tab:green", "label": "(1+1)-ES"},
@@ -275,9 +275,11 @@ def worst_figure(spec: Mapping[str, Any], case: Mapping[str, Any],
     clip_to(axes[1], t, [u[:, 0] / u_max[0], u[:, 1] / u_max[1]], -lim, lim, unit="of the bound")
     axes[1].set_ylabel("input / its bound (1)")
     dist = _disturbance_samples(case, t)
-    for k, (lab, color) in enumerate((("d1 (m/s²)", "tab:blue"), ("d2 (m/s²)", "tab:red"),
-                                      ("d3 (rad/s²)", "tab:olive"))):
-        axes[2].plot(t, dist[:, k], color=color, lw=1.0, label=lab)
+    # three line styles: a worst case often gives the channels the same curve
+    for k, (lab, color, ls) in enumerate((("d1 (m/s²)", "tab:blue", "-"),
+                                          ("d2 (m/s²)", "tab:red", "--"),
+                                          ("d3 (rad/s²)", "tab:olive", ":"))):
+        axes[2].plot(t, dist[:, k], color=color, lw=1.4, ls=ls, label=lab)
     axes[2].set_ylabel("disturbance (m/s², d3: rad/s²)")
     axes[2].set_xlabel("time (s)")
     if prop_doc["metric"] in ("max_abs_ex", "max_abs_ez", "rms_ex", "rms_ez"):
