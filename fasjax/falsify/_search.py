@@ -17,9 +17,11 @@ would exceed the budget. Each is deterministic given its seed and the objective'
     response (a maximum over time of the absolute value of a linear function of the point)
     is convex in the point and the space is a polytope, so that its maximum lies at a vertex
     and each such step cannot lower it: f(v) >= f(z) + <g, v - z> >= f(z). The closed loop
-    is nearly linear in the disturbance, so this nearly holds for its objectives. A start
-    whose vertex repeats (a fixed point: no vertex has a larger linearisation) starts again
-    from a new random point, so that the budget explores other vertices.
+    is nearly linear in the disturbance, so this nearly holds for its objectives. Each
+    vertex is evaluated at once by a forward call (the step's line search at length one);
+    a start whose vertex is its own (a fixed point: no vertex has a larger linearisation),
+    or whose vertex lowered its smooth objective, starts again from a new random point, so
+    that the budget explores other vertices.
   - ``"normalized_sgd"``: each start steps along its own gradient scaled to unit length
     (optax's SGD on the normalised gradients); ``"adam"`` is optax's Adam on the raw ones;
     both with the learning rate decaying by a cosine schedule over the iterations the budget
