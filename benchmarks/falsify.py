@@ -43,7 +43,12 @@ import numpy as np  # noqa: E402
 
 from fasjax import falsify as fz  # noqa: E402
 from fasjax.falsify._report import REACH, best_at, reach  # noqa: E402
-from fasjax.falsify._run import base_config, make_objective, make_space  # noqa: E402
+from fasjax.falsify._run import (  # noqa: E402
+    base_config,
+    make_objective,
+    make_space,
+    measure_gradient_cost,
+)
 from fasjax.falsify._search import method_batch  # noqa: E402
 
 BUDGETS = (100, 1000, 10000)
@@ -107,12 +112,10 @@ def gradient_costs(spec: dict, prop: fz.Property) -> dict[str, float]:
     cfg = entry_config(base_config(spec), spec["controllers"][0])
     ctrl = get_controller(spec["controllers"][0]["name"], cfg)
     space = make_space(spec, cfg, prop)
-    n = method_batch("gradient", spec["batch"], spec["options"]["gradient"])
-    z = space.project(space.sample(np.random.default_rng(0), max(n, spec["batch"])))
     out = {}
     for mode in ("reverse", "forward"):
         obj = make_objective(dict(spec, gradient=mode), cfg, ctrl, space, prop)
-        out[mode] = obj.gradient_cost(z[:n], unit=z[:spec["batch"]])
+        out[mode] = measure_gradient_cost(spec, obj, space)
     return out
 
 

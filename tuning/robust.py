@@ -3,11 +3,11 @@
 Round after round: a gradient ascent (:func:`fasjax.falsify.run_method`, method
 "gradient", with the ``[robust] search`` optimizer) searches the declared disturbance space
 (:class:`tuning.spec.Robust`) for the scenarios on which the current gains do worst, by the
-tuning loss of one trajectory; the
-``keep`` worst join a worst-case batch W that is kept for good; then the gains take
-``steps`` optimiser steps on ``mean over the training batch + weight x mean over W`` (each
-part with its own input-bound multipliers). The worst cases start exactly on the reference,
-so that they measure disturbance rejection; the vehicle's mass and inertia are searched too.
+tuning loss of one trajectory; the ``keep`` worst join a worst-case batch W that is kept for
+good; then the gains take ``steps`` optimiser steps on ``mean over the training batch +
+weight x mean over W`` (each part with its own input-bound multipliers). The worst cases
+start exactly on the reference, so that they measure disturbance rejection; the vehicle's
+mass and inertia are searched too.
 
 Every round's search records its calls (replayed after an interruption) and every round's
 training its checkpoint, so a killed run resumes to the same robust gains.

@@ -16,7 +16,7 @@ from typing import Any
 from fasjax import PRINTED_X_POLES, PRINTED_Z_POLES, _budget, _spec
 from fasjax._simulate import steps_for
 from fasjax.errors import FasjaxError, SpecError, SpecTypeError
-from fasjax.falsify._search import OPTIMIZERS
+from fasjax.falsify import OPTIMIZERS as SEARCH_OPTIMIZERS
 
 
 @dataclasses.dataclass(frozen=True)
@@ -276,8 +276,6 @@ class Spec:
 
 GRADIENT_MODES: tuple[str, ...] = ("forward", "forward_K", "reverse")
 CONSTRAINTS: tuple[str, ...] = ("augmented_lagrangian", "penalty", "none")
-#: the worst-case searches' optimizers (those of ``fasjax falsify``'s gradient method)
-SEARCH_OPTIMIZERS: tuple[str, ...] = OPTIMIZERS
 
 
 def _coerce(section: str, name: str, default: Any, value: Any) -> Any:

@@ -162,11 +162,18 @@ def _gradient_cost(spec: Mapping[str, Any], obj: Objective, space: DisturbanceSp
     if key not in calibration:
         bar.compiling()
         bar.describe(f"compiling and timing the gradient of {key}")
-        n = method_batch("gradient", spec["batch"], spec["options"]["gradient"])
-        z = space.project(space.sample(np.random.default_rng(0), max(n, spec["batch"])))
-        calibration[key] = float(obj.gradient_cost(z[:n], unit=z[:spec["batch"]]))
+        calibration[key] = measure_gradient_cost(spec, obj, space)
         write_json_cache(path, calibration)
     return float(calibration[key])
+
+
+def measure_gradient_cost(spec: Mapping[str, Any], obj: Objective,
+                          space: DisturbanceSpace) -> float:
+    """What a gradient of one of the gradient method's starts costs in rollouts of the
+    spec's ``batch`` (:meth:`Objective.gradient_cost`, after compilation)."""
+    n = method_batch("gradient", spec["batch"], spec["options"]["gradient"])
+    z = space.project(space.sample(np.random.default_rng(0), max(n, spec["batch"])))
+    return float(obj.gradient_cost(z[:n], unit=z[:spec["batch"]]))
 
 
 def _search(spec: Mapping[str, Any], obj: Objective, space: DisturbanceSpace, method: str,
