@@ -9,6 +9,7 @@ values before anything is compiled and raise :class:`~fasjax.errors.ConfigError`
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 from typing import Any, cast
 
@@ -273,12 +274,31 @@ def design(cfg: Config) -> FASGains:
     with jax.enable_x64(True):
         def arr(v: Any) -> Any:
             a = np.asarray(v)
-            return jnp.asarray(a, jnp.complex128 if np.iscomplexobj(a) else jnp.float64)
+            return a.astype(np.complex128 if np.iscomplexobj(a) else np.float64)
 
-        gains = design_gains(arr(cfg.x_poles), arr(cfg.z_poles), mu=arr(cfg.mu),
-                             epsilon=arr(cfg.epsilon), rho=arr(cfg.rho), robust=cfg.robust,
-                             p_method=cfg.p_method, q=arr(cfg.lyapunov_q), x_Z=arr(cfg.x_Z),
-                             z_Z=arr(cfg.z_Z), gain_method=cfg.gain_method,
-                             Q_x=None if cfg.Q_x is None else arr(cfg.Q_x),
-                             Q_z=None if cfg.Q_z is None else arr(cfg.Q_z))
-        return jax.tree_util.tree_map(np.asarray, gains)
+        gains = _design_jit(arr(cfg.x_poles), arr(cfg.z_poles), mu=arr(cfg.mu),
+                            epsilon=arr(cfg.epsilon), rho=arr(cfg.rho),
+                            robust=np.asarray(cfg.robust),
+                            p_method=cfg.p_method, q=arr(cfg.lyapunov_q), x_Z=arr(cfg.x_Z),
+                            z_Z=arr(cfg.z_Z), gain_method=cfg.gain_method,
+                            Q_x=None if cfg.Q_x is None else arr(cfg.Q_x),
+                            Q_z=None if cfg.Q_z is None else arr(cfg.Q_z))
+        gains = jax.tree_util.tree_map(np.asarray, gains)
+        return dataclasses.replace(gains, robust=cfg.robust)
+
+
+def _design_program(x_poles: Array, z_poles: Array, *, robust: Array, **kw: Any) -> FASGains:
+    """:func:`design_gains` with ``robust`` a traced flag: each row K is the compensated one
+    or A by the flag, so that the designs with and without the compensator are one
+    program."""
+    g = design_gains(x_poles, z_poles, robust=True, **kw)
+
+    def pick(ch: ChannelGains) -> ChannelGains:
+        return dataclasses.replace(ch, K=jnp.where(robust, ch.K, ch.A))
+
+    return dataclasses.replace(g, x=pick(g.x), z=pick(g.z))
+
+
+#: the design as one compiled program: run eagerly, each of its few dozen operations would
+#: compile a program of its own (about 2 s in all on a CPU, paid again for each new shape)
+_design_jit = jax.jit(_design_program, static_argnames=("p_method", "gain_method"))
