@@ -14,12 +14,15 @@ single-process rollout.
 
 "families": ``examples/sweep_paper.toml`` with each of its families alone, without
 ``[families.sensor_noise]``, and whole (one controller, 16384 samples), side by side with the
-bare per-core rollout of the core benchmark's spec: the steady throughput of each, the
-compile time of its first chunk (JAX's tracing, lowering and XLA compilation in the worker,
-from its run record), the full spec's rate against the same spec without sensor noise
-(target >= 80 %), the compile time of the first chunk of each example spec (target <= 10 s)
-and of a second run from the persistent compilation cache, and the extrapolated time of
-10^6 rollouts of the example spec.
+bare per-core rollout of the core benchmark's spec (measured first and last, the faster
+counting): the steady throughput of each; the compile time of its first chunk (JAX's
+tracing, lowering and XLA compilation in the worker, from its run record); the full spec's
+rate against the same spec without sensor noise (target >= 80 %; these two run three times
+each, in turn, and the faster run of each counts); the compile time of the first chunk of
+each example spec ``sweep_*.toml`` as it is, all its controllers, its samples cut to two
+chunks (the fastest of three fresh compilations; target <= 10 s); that of a second run from
+the persistent compilation cache; and the extrapolated time of 10^6 rollouts of the example
+spec.
 
 Every measurement runs in its own subprocess (peak memory from ``resource.getrusage``), with
 the persistent compilation cache off unless stated, so that every compile time is a first
@@ -257,21 +260,48 @@ def families_section(a: argparse.Namespace) -> list[dict[str, str]]:
             samples=samples, horizon=head_spec.horizon, dt=head_spec.dt, chunk=chunk,
             block=head_spec.block, diagnostics=head_spec.diagnostics,
             diagnostics_every=head_spec.diagnostics_every))
-        bare = (_bare_per_core(base, cores, tmp / "barrier") if cores > 1
-                else _child(["--child-bare", str(base), "0/1", str(tmp)]))
+        def bare_run(tag: str) -> dict:
+            return (_bare_per_core(base, cores, tmp / f"barrier-{tag}") if cores > 1
+                    else _child(["--child-bare", str(base), "0/1", str(tmp)]))
+
+        bare = bare_run("first")
+        specs = []
         for i, (name, chosen) in enumerate(variants):
-            spec = tmp / f"variant{i}.toml"
-            spec.write_text(_spec_with(head, [fams[f] for f in chosen], **top))
-            rows.append((name, _child(["--child-sweep", str(spec), str(tmp / f"out{i}"),
+            specs.append(tmp / f"variant{i}.toml")
+            specs[-1].write_text(_spec_with(head, [fams[f] for f in chosen], **top))
+            rows.append((name, _child(["--child-sweep", str(specs[-1]), str(tmp / f"out{i}"),
                                        "auto"])))
+        # the target's ratio: the spec without sensor noise and whole, run again in turn, the
+        # faster run of each kept, so that a change of load between two runs cannot decide it
+        for r in range(2):
+            for i in (len(variants) - 2, len(variants) - 1):
+                again = _child(["--child-sweep", str(specs[i]), str(tmp / f"again{r}-{i}"),
+                                "auto"])
+                if _steady_rate(again, chunk)[0] > _steady_rate(rows[i][1], chunk)[0]:
+                    rows[i] = (rows[i][0], again)
+        again = bare_run("again")  # the reference of the column, measured again at the end
+        if again["n"] / again["wall_s"] > bare["n"] / bare["wall_s"]:
+            bare = again
         whole = tmp / f"variant{len(variants) - 1}.toml"
         cache = tmp / "jax-cache"
         warm = [_child(["--child-sweep", str(whole), str(tmp / f"cached{j}"), "auto",
                         "--child-cache", str(cache)]) for j in range(2)][1]
-        grid_text = (EXAMPLES / "sweep_grid.toml").read_text()
-        grid = tmp / "grid.toml"
-        grid.write_text(_spec_with(grid_text, [], horizon=2.0) if a.quick else grid_text)
-        grid_run = _child(["--child-sweep", str(grid), str(tmp / "grid"), "auto"])
+        # each example spec as it is, its samples cut to two chunks and its horizon to 2 s
+        # (the length of a scan does not change its program); compiled afresh in turn
+        # several times, the fastest counting: a compile is one thread's work, and another
+        # load on the host stretches it
+        compiled: dict[str, list[dict]] = {}
+        for path in sorted(EXAMPLES.glob("sweep_*.toml")) * (1 if a.quick else 3):
+            text = re.sub(r'gains = "(?!printed|stated)([^"]+)"',
+                          lambda m: f'gains = "{(EXAMPLES / m.group(1)).as_posix()}"',
+                          path.read_text())
+            ex = parse_spec(text, EXAMPLES)
+            cut = dict(samples=min(ex.samples, 2 * ex.chunk_size), worst=0, horizon=2.0)
+            spec = tmp / path.name
+            spec.write_text(_spec_with(text, [], **cut))
+            runs = compiled.setdefault(path.name, [])
+            runs.append(_child(["--child-sweep", str(spec),
+                                str(tmp / f"{path.stem}-{len(runs)}"), "auto"]))
     bare_rate = bare["n"] / bare["wall_s"]
     print(f"examples/sweep_paper.toml by family: {samples} samples x {steps} steps "
           f"({head_spec.horizon:g} s, dt {head_spec.dt:g} s), one controller (fas), "
@@ -292,9 +322,13 @@ def families_section(a: argparse.Namespace) -> list[dict[str, str]]:
     ratio = full_rate / rates[variants[-2][0]][0]
     print(f"  the whole spec at {ratio:.2f} of the rate without sensor noise (target >= "
           f"{TARGET_NOISE_RATIO:.2f})")
+    fastest = {name: min(_compile_s(out) for out in runs) for name, runs in compiled.items()}
+    each = ", ".join(
+        f"{name} {fastest[name]:.1f} s (of {' / '.join(f'{_compile_s(o):.1f}' for o in runs)})"
+        for name, runs in compiled.items())
     print(f"  first chunk's compile time (tracing, lowering, XLA; the slowest worker; target "
-          f"<= {TARGET_COMPILE_S:.0f} s): sweep_paper.toml {_compile_s(rows[-1][1]):.1f} s, "
-          f"sweep_grid.toml {_compile_s(grid_run):.1f} s; a second run of sweep_paper.toml "
+          f"<= {TARGET_COMPILE_S:.0f} s), each example spec as it is (all its controllers): "
+          f"{each}; a second run of the whole spec (one controller) "
           f"with the persistent cache {_compile_s(warm):.1f} s "
           f"({min(r.get('compile_cache_hits', 0) for r in warm['records'])} cache hits per "
           "worker)")
@@ -309,8 +343,9 @@ def families_section(a: argparse.Namespace) -> list[dict[str, str]]:
         {"what": "examples/sweep_paper.toml, steady rate",
          "value": f"{full_rate:.1f} traj/s ({full_rate / bare_rate:.2f} of the bare rollout)",
          "target": ""},
-        {"what": "first chunk's compile time, sweep_paper.toml / sweep_grid.toml",
-         "value": f"{_compile_s(rows[-1][1]):.1f} s / {_compile_s(grid_run):.1f} s",
+        {"what": "first chunk's compile time, " + " / ".join(compiled) + " (fastest of "
+                 f"{len(next(iter(compiled.values())))})",
+         "value": " / ".join(f"{v:.1f} s" for v in fastest.values()),
          "target": f"<= {TARGET_COMPILE_S:.0f} s"},
         {"what": "first chunk's compile time, sweep_paper.toml from the persistent cache",
          "value": f"{_compile_s(warm):.1f} s", "target": f"<= {TARGET_COMPILE_S:.0f} s"},
