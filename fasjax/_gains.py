@@ -300,5 +300,8 @@ def _design_program(x_poles: Array, z_poles: Array, *, robust: Array, **kw: Any)
 
 
 #: the design as one compiled program: run eagerly, each of its few dozen operations would
-#: compile a program of its own (about 2 s in all on a CPU, paid again for each new shape)
-_design_jit = jax.jit(_design_program, static_argnames=("p_method", "gain_method"))
+#: compile a program of its own (about 2 s in all on a CPU, paid again for each new shape).
+#: It runs once per configuration on matrices of at most 16 x 16, so it is compiled without
+#: LLVM's optimisations, which take most of its compile time and would save microseconds
+_design_jit = jax.jit(_design_program, static_argnames=("p_method", "gain_method"),
+                      compiler_options={"xla_backend_optimization_level": 0})
