@@ -279,9 +279,9 @@ def families_section(a: argparse.Namespace) -> list[dict[str, str]]:
                                 "auto"])
                 if _steady_rate(again, chunk)[0] > _steady_rate(rows[i][1], chunk)[0]:
                     rows[i] = (rows[i][0], again)
-        again = bare_run("again")  # the reference of the column, measured again at the end
-        if again["n"] / again["wall_s"] > bare["n"] / bare["wall_s"]:
-            bare = again
+        last = bare_run("last")  # the column's reference, measured again at the end
+        if last["n"] / last["wall_s"] > bare["n"] / bare["wall_s"]:
+            bare = last
         whole = tmp / f"variant{len(variants) - 1}.toml"
         cache = tmp / "jax-cache"
         warm = [_child(["--child-sweep", str(whole), str(tmp / f"cached{j}"), "auto",
